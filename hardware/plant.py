@@ -1,7 +1,8 @@
 """The hardware plant: the KR6 over RSI and the stereo cameras, with the simulated plant's ports.
 
-:func:`add_hardware_plant` adds an :class:`~ttdrake.hardware.rsi_system.RsiArmSystem` and a
-:class:`~ttdrake.hardware.camera_system.StereoCameraSystem` to a builder;
+:func:`add_hardware_plant` adds an :class:`~ttdrake.hardware.rsi_system.RsiArmSystem` (as
+:class:`RsiArmWithClockSystem`), a :class:`~ttdrake.hardware.camera_system.StereoCameraSystem`
+and a :class:`CaptureClockSystem` to a builder;
 :func:`build_hardware_plant` wraps them in a Diagram that exports exactly the ports of
 ARCHITECTURE.md, so a controller diagram cannot tell it from the simulated plant:
 
@@ -15,6 +16,25 @@ camera_left.rgb_image     output    ImageRgba8U
 camera_right.rgb_image    output    ImageRgba8U
 ========================  ========  =============================================
 
+One clock. Camera frames and joint states are stamped on ``time.monotonic`` by their drivers
+(frames at mid-exposure, see :mod:`ttdrake.hardware.latency`); the RSI system maps context time
+onto that clock with an offset it latches at its first update, and stamps commands with it. The
+plant's :class:`CaptureClockSystem` maps the frame pair's capture time back onto the diagram
+clock with that same offset (the arm system here also outputs it, ``arm.clock_offset``), so the
+estimator's measurement times, the hit prediction and the commands share one clock. Its output
+``stereo.capture_time`` (s, diagram clock; the mean of the left and right capture times, -inf
+before the first pair) goes to ``BallEstimatorSystem``'s ``capture_time`` input
+(``add_perception(..., capture_time_port=...)``).
+
+Port decision: ARCHITECTURE.md fixes the plant's ports as identical for the simulated and the
+hardware plant (the images carry capture timestamps on hardware), and the controller side must
+not be able to tell the two apart. So :func:`build_hardware_plant` exports exactly the table
+above by default; ``export_capture_time=True`` adds ``stereo.capture_time``
+(:data:`HARDWARE_PLANT_TIMING_OUTPUTS`) for a controller that compensates the camera latency, and a
+caller of :func:`add_hardware_plant` can connect ``HardwarePlant.capture_time`` directly. The
+simulated cameras need no such port: they render mid-exposure at the context time. The command
+latency is not a port either: give ``LatencyConfig.command_latency_s`` to the StrokePlannerSystem.
+
 The plant needs a Simulator paced at real time (``set_target_realtime_rate(1.0)``): commands are
 stamped with their context time on the monotonic clock, and a Simulator that falls behind real
 time makes them stale, which the RSI driver's watchdog answers by ramping the arm to rest.
@@ -27,7 +47,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.framework import (
+    BasicVector,
+    Context,
+    Diagram,
+    DiagramBuilder,
+    LeafSystem,
+    OutputPort,
+)
 
 from ttdrake.hardware.camera_driver import StereoCameraDriver
 from ttdrake.hardware.camera_system import StereoCameraSystem
@@ -41,6 +68,48 @@ HARDWARE_PLANT_OUTPUTS = (
     "camera_left.rgb_image",
     "camera_right.rgb_image",
 )
+#: Exported in addition with ``build_hardware_plant(..., export_capture_time=True)``.
+HARDWARE_PLANT_TIMING_OUTPUTS = ("stereo.capture_time",)
+
+
+class RsiArmWithClockSystem(RsiArmSystem):
+    """:class:`RsiArmSystem` that also outputs ``arm.clock_offset``: ``time.monotonic`` minus
+    context time (s, 1), the offset it stamps commands with (NaN before its first update)."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.DeclareVectorOutputPort(
+            "arm.clock_offset", 1, self._calc_offset, prerequisites_of_calc={self.xd_ticket()}
+        )
+
+    def _calc_offset(self, context: Context, output: BasicVector) -> None:
+        # RsiArmSystem's clock state: the offset latched at its first update
+        output.SetFromVector(context.get_discrete_state(self._clock).get_value())
+
+
+class CaptureClockSystem(LeafSystem):
+    """The frame pair's capture time on the diagram clock.
+
+    Inputs ``camera_left.capture_time``, ``camera_right.capture_time`` (``time.monotonic`` s)
+    and ``arm.clock_offset`` (s); output ``stereo.capture_time`` = mean of the two capture
+    times minus the offset (s). Not finite while either is unknown (no frame yet, or before the
+    arm's first update), which the estimator reads as "no frame"."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._left = self.DeclareVectorInputPort("camera_left.capture_time", 1)
+        self._right = self.DeclareVectorInputPort("camera_right.capture_time", 1)
+        self._offset = self.DeclareVectorInputPort("arm.clock_offset", 1)
+        self.DeclareVectorOutputPort("stereo.capture_time", 1, self._calc)
+
+    def _calc(self, context: Context, output: BasicVector) -> None:
+        t_left = self._left.Eval(context)[0]
+        t_right = self._right.Eval(context)[0]
+        offset = self._offset.Eval(context)[0]
+        if not (np.isfinite(t_left) and np.isfinite(t_right) and np.isfinite(offset)):
+            output.SetFromVector([-np.inf])
+            return
+        output.SetFromVector([0.5 * (t_left + t_right) - offset])
 
 
 @dataclass
@@ -59,6 +128,12 @@ class HardwarePlant:
 
     arm: RsiArmSystem
     cameras: StereoCameraSystem
+    clock: CaptureClockSystem
+
+    @property
+    def capture_time(self) -> OutputPort:
+        """``stereo.capture_time``: the frame pair's mid-exposure time on the diagram clock."""
+        return self.clock.GetOutputPort("stereo.capture_time")
 
 
 def add_hardware_plant(
@@ -71,13 +146,17 @@ def add_hardware_plant(
     """Add the arm and camera systems for the given (caller-owned) drivers to ``builder``."""
     config = config or HardwarePlantConfig()
     arm = builder.AddNamedSystem(
-        "rsi_arm", RsiArmSystem(rsi, config.control_period_s, q_initial=q_initial)
+        "rsi_arm", RsiArmWithClockSystem(rsi, config.control_period_s, q_initial=q_initial)
     )
     size = cameras.size or (config.image_width, config.image_height)
     cams = builder.AddNamedSystem(
         "stereo_cameras", StereoCameraSystem(cameras, size[0], size[1], config.camera_period_s)
     )
-    return HardwarePlant(arm=arm, cameras=cams)
+    clock = builder.AddNamedSystem("capture_clock", CaptureClockSystem())
+    for name in ("camera_left.capture_time", "camera_right.capture_time"):
+        builder.Connect(cams.GetOutputPort(name), clock.GetInputPort(name))
+    builder.Connect(arm.GetOutputPort("arm.clock_offset"), clock.GetInputPort("arm.clock_offset"))
+    return HardwarePlant(arm=arm, cameras=cams, clock=clock)
 
 
 def build_hardware_plant(
@@ -85,8 +164,10 @@ def build_hardware_plant(
     cameras: StereoCameraDriver,
     config: HardwarePlantConfig | None = None,
     q_initial: np.ndarray | None = None,
+    export_capture_time: bool = False,
 ) -> Diagram:
-    """A Diagram named "hardware_plant" exporting exactly the ports of ARCHITECTURE.md."""
+    """A Diagram named "hardware_plant" exporting exactly the ports of ARCHITECTURE.md, plus
+    ``stereo.capture_time`` with ``export_capture_time`` (see the module docstring)."""
     builder = DiagramBuilder()
     plant = add_hardware_plant(builder, rsi, cameras, config, q_initial)
     builder.ExportInput(plant.arm.GetInputPort("arm.position_commanded"), "arm.position_commanded")
@@ -94,6 +175,8 @@ def build_hardware_plant(
         builder.ExportOutput(plant.arm.GetOutputPort(name), name)
     for name in HARDWARE_PLANT_OUTPUTS[2:]:
         builder.ExportOutput(plant.cameras.GetOutputPort(name), name)
+    if export_capture_time:
+        builder.ExportOutput(plant.capture_time, HARDWARE_PLANT_TIMING_OUTPUTS[0])
     diagram = builder.Build()
     diagram.set_name("hardware_plant")
     return diagram
