@@ -12,11 +12,23 @@ Ports:
   (ImageRgba8U; a 0 x 0 image is a dropped frame), ``rois`` (from the estimator);
   out ``detections`` (tuple of two lists of ``Detection``).
 - ``TriangulatorSystem``: in ``detections``; out ``ball_points`` (list of ``BallPoint``).
-- ``BallEstimatorSystem``: in ``ball_points``; out ``ball_estimate`` (``BallEstimate``),
-  ``ball_state`` (vector [valid, t, p_TB(3), v_TB(3), w_B(3)], finite), ``rois``.
+- ``BallEstimatorSystem``: in ``ball_points``, optional ``capture_time`` (vector 1: the
+  mid-exposure time of the frame pair, s on the diagram clock); out ``ball_estimate``
+  (``BallEstimate``), ``ball_state`` (vector [valid, t, p_TB(3), v_TB(3), w_B(3)], finite),
+  ``rois``.
 - ``HitPredictorSystem``: in ``ball_estimate``; out ``hit_prediction`` (``HitPrediction``)
   and ``hit_state`` (vector of 18, see ``HitPrediction.as_vector``). The prediction (compiled,
   about 0.1 ms) is computed once per new estimate and shared by both outputs.
+
+Measurement time. Each stereo measurement is stamped with the time the ball was where the
+frame shows it (mid-exposure), on the diagram clock, not with the time the estimator reads the
+frame: the ``capture_time`` input where it is connected (the hardware plant's
+``stereo.capture_time``), else the update time minus the constant ``camera_latency_s``
+(simulated cameras render mid-exposure at the context time: 0, the default). With a capture time
+wired, a frame whose time is not finite (no frame yet) or not newer than the last one processed
+(the camera held its previous pair) is skipped rather than fed to the tracker twice. The
+estimate's ``t``, and so the hit prediction's ``t_hit``, are then on the diagram clock and free
+of the camera latency; ``ttdrake.hardware.latency`` says how the latency is made up.
 """
 
 from __future__ import annotations
@@ -25,7 +37,7 @@ import copy
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.systems.framework import DiagramBuilder, LeafSystem, OutputPort
 from pydrake.systems.sensors import ImageRgba8U
 
 from ttdrake.estimation.camera_model import StereoRig
@@ -80,7 +92,10 @@ class TriangulatorSystem(LeafSystem):
 
 
 class BallEstimatorSystem(LeafSystem):
-    """The tracker (EKF + spin fit) as abstract state, updated every camera frame."""
+    """The tracker (EKF + spin fit) as abstract state, updated every camera frame.
+
+    ``camera_latency_s`` (s, >= 0): how long before the update the frames it reads were
+    exposed (mid-exposure), used when ``capture_time`` is not connected."""
 
     def __init__(
         self,
@@ -89,14 +104,20 @@ class BallEstimatorSystem(LeafSystem):
         bounce: BounceModel = REALISTIC,
         cfg: TrackerConfig | None = None,
         offset_s: float = 0.0,
+        camera_latency_s: float = 0.0,
     ) -> None:
         super().__init__()
+        if not (np.isfinite(camera_latency_s) and camera_latency_s >= 0.0):
+            raise ValueError(f"camera_latency_s must be finite and >= 0 s, got {camera_latency_s}")
         warm_up()  # compile the kernels now, not at the first camera frame
         self._rig = rig
+        self._latency = float(camera_latency_s)
         self._state = self.DeclareAbstractState(
             AbstractValue.Make(BallTracker(params, bounce, cfg))
         )
+        self._last_capture = self.DeclareDiscreteState(np.array([-np.inf]))
         self.DeclareAbstractInputPort("ball_points", AbstractValue.Make([]))
+        self._capture_time = self.DeclareVectorInputPort("capture_time", 1)
         period = 1.0 / rig.left.rate_hz
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, offset_s, self._update)
         state_only = {self.abstract_state_ticket(self._state)}
@@ -113,12 +134,30 @@ class BallEstimatorSystem(LeafSystem):
             "rois",
             lambda: AbstractValue.Make(None),
             self._calc_rois,
-            prerequisites_of_calc=state_only | {self.time_ticket()},
+            prerequisites_of_calc=state_only | {self.time_ticket(), self._capture_time.ticket()},
         )
 
+    @property
+    def camera_latency_s(self) -> float:
+        return self._latency
+
+    def frame_time(self, context) -> float:
+        """Mid-exposure time (s, diagram clock) of the frame the inputs hold now: the
+        ``capture_time`` input if connected, else the context time minus the camera latency.
+        NaN or -inf when the connected capture time says there is no frame yet."""
+        if self._capture_time.HasValue(context):
+            return float(self._capture_time.Eval(context)[0])
+        return context.get_time() - self._latency
+
     def _update(self, context, state) -> None:
+        t_frame = self.frame_time(context)
+        if self._capture_time.HasValue(context):
+            last = context.get_discrete_state(self._last_capture).get_value()[0]
+            if not np.isfinite(t_frame) or t_frame <= last:
+                return  # no frame yet, or the same pair again: nothing new to measure
+            state.get_mutable_discrete_state(self._last_capture).set_value([t_frame])
         tracker = copy.deepcopy(context.get_abstract_state(self._state).get_value())
-        tracker.step(context.get_time(), self.get_input_port(0).Eval(context))
+        tracker.step(t_frame, self.get_input_port(0).Eval(context))
         state.get_mutable_abstract_state(self._state).set_value(tracker)
 
     def _tracker(self, context) -> BallTracker:
@@ -133,7 +172,11 @@ class BallEstimatorSystem(LeafSystem):
         output.SetFromVector(np.nan_to_num(vec))
 
     def _calc_rois(self, context, output) -> None:
-        output.set_value(self._tracker(context).predicted_rois(self._rig, context.get_time()))
+        # the window for the frame being detected: predicted to its exposure, not to now
+        t_frame = self.frame_time(context)
+        if not np.isfinite(t_frame):
+            t_frame = context.get_time() - self._latency
+        output.set_value(self._tracker(context).predicted_rois(self._rig, t_frame))
 
 
 class HitPredictorSystem(LeafSystem):
@@ -175,14 +218,24 @@ def add_perception(
     params: FlightParams | None = None,
     bounce: BounceModel = REALISTIC,
     offset_s: float = 0.0,
+    camera_latency_s: float = 0.0,
+    capture_time_port: OutputPort | None = None,
 ) -> dict[str, LeafSystem]:
     """Wire detector -> triangulator -> estimator -> hit predictor to the given image output
-    ports (keyed ``camera_left.rgb_image`` / ``camera_right.rgb_image``)."""
+    ports (keyed ``camera_left.rgb_image`` / ``camera_right.rgb_image``).
+
+    ``capture_time_port`` (the hardware plant's ``stereo.capture_time``, diagram clock) stamps
+    each measurement with its frame's mid-exposure time; without it the estimator uses its
+    update time minus ``camera_latency_s`` (s)."""
     det = builder.AddSystem(BallDetectorSystem(rig))
     det.set_name("ball_detector")
     tri = builder.AddSystem(TriangulatorSystem(rig))
     tri.set_name("triangulator")
-    est = builder.AddSystem(BallEstimatorSystem(rig, params, bounce, offset_s=offset_s))
+    est = builder.AddSystem(
+        BallEstimatorSystem(
+            rig, params, bounce, offset_s=offset_s, camera_latency_s=camera_latency_s
+        )
+    )
     est.set_name("ball_estimator")
     hit = builder.AddSystem(HitPredictorSystem(params, bounce))
     hit.set_name("hit_predictor")
@@ -192,4 +245,6 @@ def add_perception(
     builder.Connect(det.GetOutputPort("detections"), tri.GetInputPort("detections"))
     builder.Connect(tri.GetOutputPort("ball_points"), est.GetInputPort("ball_points"))
     builder.Connect(est.GetOutputPort("ball_estimate"), hit.GetInputPort("ball_estimate"))
+    if capture_time_port is not None:
+        builder.Connect(capture_time_port, est.GetInputPort("capture_time"))
     return {"detector": det, "triangulator": tri, "estimator": est, "hit_predictor": hit}
