@@ -20,8 +20,10 @@ from ttdrake.kinematics.robot import (
     Q_READY,
     QD_MAX,
     QDD_MAX,
+    R_6R,
     X_TB,
     build_robot_model,
+    p_6R,
 )
 from ttdrake.kinematics.trajectory import JointState
 from ttdrake.physics.racket import racket_rotation
@@ -64,10 +66,19 @@ def test_fk_matches_hand_computed_poses(model):
     q2 = np.array([0, -np.pi / 2, 0, 0, 0, 0])
     np.testing.assert_allclose(_p_B(model, q2, "link_3"), [0.025, 0, 0.855], atol=1e-12)
     np.testing.assert_allclose(_p_B(model, q2, "link_5"), [-0.01, 0, 1.275], atol=1e-12)
-    # Racket frame at q = 0: p_6R = (0.03, 0, 0.15), R_6R = I.
+    # Racket frame at q = 0: the bracket pitched by 25 deg about y_6, R_6R = Ry(25 deg),
+    # p_6R = Ry(25 deg) (0.03, 0, 0.15) = (0.03 c + 0.15 s, 0, 0.15 c - 0.03 s).
     X_BR = X_TB.inverse().multiply(model.X_TR(q0))
-    np.testing.assert_allclose(X_BR.translation(), [1.01, 0.0, 0.585], atol=1e-12)
-    np.testing.assert_allclose(X_BR.rotation().matrix(), np.eye(3), atol=1e-12)
+    c, s = np.cos(np.deg2rad(25.0)), np.sin(np.deg2rad(25.0))
+    np.testing.assert_allclose(
+        X_BR.translation(), [0.98 + 0.03 * c + 0.15 * s, 0.0, 0.435 + 0.15 * c - 0.03 * s],
+        atol=1e-12,
+    )
+    np.testing.assert_allclose(
+        X_BR.rotation().matrix(), [[c, 0, s], [0, 1, 0], [-s, 0, c]], atol=1e-12
+    )
+    np.testing.assert_allclose(X_BR.rotation().matrix(), R_6R, atol=1e-12)
+    np.testing.assert_allclose(X_BR.translation() - [0.98, 0.0, 0.435], p_6R, atol=1e-12)
 
 
 def test_wrist_centre_reach_is_0_9015(model):

@@ -30,7 +30,7 @@ from ttdrake.kinematics.planner import (
     limit_violations,
     racket_target,
 )
-from ttdrake.kinematics.robot import Q_READY, build_robot_model
+from ttdrake.kinematics.robot import Q_READY, QDD_MAX, build_robot_model
 from ttdrake.systems.perception import BallEstimatorSystem, HitPredictorSystem, TriangulatorSystem
 from ttdrake.systems.stroke_planner import StrokePlannerSystem
 
@@ -366,10 +366,13 @@ def test_replanning_with_latency_starts_from_the_commands_already_sent(robot, st
     p_target = racket_target(second).X_TR.translation()
     assert np.linalg.norm(robot.X_TR(q_hit).translation() - p_target) < 1e-3
     assert limit_violations(commands, CONTROL_PERIOD) == 0
-    # no jump where the new plan takes over: steps there are like those around them
-    steps = np.linalg.norm(np.diff(commands, axis=0), axis=1)
+    # no jump where the new plan takes over: around the switch, the commands' second
+    # differences stay within what the acceleration limits allow (a jump in position or in
+    # velocity would break it by orders of magnitude)
     k = int(round((0.5 + L) / CONTROL_PERIOD))
-    assert steps[k - 3 : k + 3].max() < 1.5 * steps[k - 8 : k - 3].max() + 1e-4
+    second_diff = np.abs(np.diff(commands[k - 8 : k + 8], n=2, axis=0))
+    assert np.all(second_diff <= QDD_MAX * CONTROL_PERIOD**2 * (1.0 + 1e-6) + 1e-12)
+    assert second_diff.max() > 0.0  # the arm does change its motion there
 
 
 def test_planner_rejects_a_negative_command_latency(stroke_planner):

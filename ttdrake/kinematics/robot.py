@@ -9,8 +9,9 @@ Frames (monogram notation):
 - B: the robot's base frame (``base_link`` of models/kr6r900sixx.urdf), on the floor.
 - 6: the A6 flange (``link_6``), x_6 the flange normal.
 - R: the racket frame (``racket_centre`` of models/racket.sdf), the blade centre with x_R the face
-  normal, as in ``ttdrake.physics.racket``. The racket sits on an L-bracket: R_6R = identity,
-  p_6R = (0.03, 0, 0.15) m, so the face normal is the flange normal.
+  normal, as in ``ttdrake.physics.racket``. The racket sits on an L-bracket pitched by
+  ``RACKET_PITCH`` = 25 deg about y_6: R_6R = Ry(25 deg), p_6R = R_6R (0.03, 0, 0.15) m, so
+  the face normal is the flange normal turned 25 deg towards -z_6.
 
 Base pose (choose, FACTS.md leaves it open): the robot stands on a 0.11 m plinth, centred
 behind the robot's end line and facing the opponent (x_B = x_T), its A1 axis 0.78 m behind the
@@ -26,10 +27,20 @@ on A2, more than a second of acceleration with its wind-up. Chosen by a scan of 
 hitting states of every scenario (``ttdrake.scenarios``); benchmarks/planning.py reports the
 feasible fractions.
 
-Ready pose (choose): forearm up, racket upright in front of the wrist, each joint at the
-position that best serves the hitting states of the scenarios (per joint, the position from
-which the most hit states, at their lead time, are reachable with the joint's own limits;
-A2 and A3 a little behind the typical hit so that they can build their hit speed).
+Racket pitch (choose): with the face parallel to the flange, a face tilted down by the paper's
+beta < -24 deg needs A5 beyond its 120 deg limit with the forearm up, and the only branch left
+(elbow down) is too far to reach in time. A scan of the pitch (0, +-25, 32, 40 deg) with the
+ready pose re-tuned for each (benchmarks/planning.py's hitting states, uniform actions) gave
+the smallest feasible fraction over the scenarios 0.745 at 0 deg, 0.55 at -25, 0.775-0.795 at
+25, 0.785 at 32 and 0.765 at 40 deg; 25 deg with this base pose was the best compromise
+(scans of the base over x_T -0.72 .. -0.84 m and z_T -0.76 .. -0.60 m at 25 and 30 deg traded
+the serves against the recorded rallies without raising the minimum above 0.81).
+
+Ready pose (choose): forearm up, racket upright in front of the wrist; A1 turned 9 deg towards
+-y_T (the serves come to the robot's backhand side), A2 and A3 a little behind the typical hit so
+that they can build their hit speed, A5 at 54 deg for the pitched racket. Chosen by a coordinate
+search (steps of 6, 3 and 1.5 deg per joint) on the feasible fraction of the scenarios' hitting
+states (minimum over the scenarios plus the mean).
 """
 
 from __future__ import annotations
@@ -73,11 +84,18 @@ PEDESTAL_SIZE = (0.40, 0.40)  # m, footprint of the pedestal box under the base 
 
 # Ready pose (choose, see the module docstring): forearm up, the racket upright above the wrist,
 # the face towards the opponent; every joint inside its limits, no contact.
-Q_READY = np.array([0.0, 0.19, -1.82, 0.0, 1.38, 0.0])  # rad
+Q_READY = np.array([-0.157, 0.138, -1.82, 0.0, 0.944, 0.0])  # rad
 
-# Racket frame on the flange, X_6R (the weld in racket.sdf plus the frame racket_centre).
-R_6R = np.eye(3)
-p_6R = np.array([0.03, 0.0, 0.15])  # m
+# Racket frame on the flange, X_6R (the weld in racket.sdf, its bracket frame and racket_centre).
+RACKET_PITCH = np.deg2rad(25.0)  # rad, about y_6
+R_6R = np.array(
+    [
+        [np.cos(RACKET_PITCH), 0.0, np.sin(RACKET_PITCH)],
+        [0.0, 1.0, 0.0],
+        [-np.sin(RACKET_PITCH), 0.0, np.cos(RACKET_PITCH)],
+    ]
+)
+p_6R = R_6R @ np.array([0.03, 0.0, 0.15])  # m
 
 
 @dataclass
