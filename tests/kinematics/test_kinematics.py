@@ -71,7 +71,8 @@ def test_fk_matches_hand_computed_poses(model):
     X_BR = X_TB.inverse().multiply(model.X_TR(q0))
     c, s = np.cos(np.deg2rad(25.0)), np.sin(np.deg2rad(25.0))
     np.testing.assert_allclose(
-        X_BR.translation(), [0.98 + 0.03 * c + 0.15 * s, 0.0, 0.435 + 0.15 * c - 0.03 * s],
+        X_BR.translation(),
+        [0.98 + 0.03 * c + 0.15 * s, 0.0, 0.435 + 0.15 * c - 0.03 * s],
         atol=1e-12,
     )
     np.testing.assert_allclose(
