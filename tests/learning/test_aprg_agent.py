@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -70,11 +72,6 @@ def test_post_optimisation_raises_the_predicted_reward():
     for _ in range(3):
         agent.train()
     test = problem.sample(rng, 20, start_index=40)
-    s = torch.as_tensor(
-        (test.observed_state - [-0.2, 0, 0.25, -4, 0, 0, 0, 0, 0])
-        / [0.05, 0.4, 0.15, 1.5, 0.8, 1.5, 60, 60, 60],
-        dtype=torch.float32,
-    )
     from ttdrake.learning.problem import scale_goal, scale_state
 
     s = torch.as_tensor(scale_state(test.observed_state), dtype=torch.float32)
@@ -90,6 +87,15 @@ def test_post_optimisation_raises_the_predicted_reward():
     assert torch.all(r1 >= r0 - 1e-6)
     assert (r1 - r0).mean() > 1e-4
     assert torch.all(a1.abs() <= 1.0)
+
+    # The trust region: every component within post_opt_radius of mu(s, g), still no worse.
+    agent.config = dataclasses.replace(agent.config, post_opt_radius=0.02)
+    a2 = torch.as_tensor(agent.post_optimise(s, g, a0), dtype=torch.float32)
+    with torch.no_grad():
+        r2 = predicted_reward(agent.critic(torch.cat([s, a2], -1)), g)
+    assert (a1 - a0).abs().max() > 0.05  # unconstrained, the step is larger than the region
+    assert torch.all((a2 - a0).abs() <= 0.02 + 1e-6)
+    assert torch.all(r2 >= r0 - 1e-6)
 
 
 def test_same_seed_same_run_and_save_load_round_trip(tmp_path):

@@ -73,6 +73,10 @@ class AprgConfig:
     explore_std: float = 0.0  # std of Gaussian noise on actions after the warm-up
     post_opt_steps: int = 30  # APRG post-optimisation steps; 0 gives PRG
     post_opt_lr: float = 0.05  # Adam step size of the post-optimisation (normalised units)
+    # Trust region of the post-optimisation: each normalised action component stays within this
+    # distance of the actor's mu(s, g), where the critic has seen data (2: the whole box, the
+    # paper's unconstrained post-optimisation).
+    post_opt_radius: float = 2.0
     goal_jitter: float = 0.1  # m, std of extra goals around the stored ones for the actor
     seed: int = 0  # seeds the networks' initialisation and every draw of the agent
 
@@ -91,7 +95,7 @@ class AprgConfig:
                 raise ValueError(f"AprgConfig.{name} must be positive, got {getattr(self, name)}")
         if self.post_opt_steps < 0:
             raise ValueError("AprgConfig.post_opt_steps must be >= 0")
-        for name in ("critic_lr", "actor_lr", "post_opt_lr"):
+        for name in ("critic_lr", "actor_lr", "post_opt_lr", "post_opt_radius"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"AprgConfig.{name} must be > 0")
         if len(self.warmup_action) != 3 or not np.all(np.abs(self.warmup_action) <= 1.0):
@@ -256,7 +260,11 @@ class AprgAgent:
         return self.post_optimise(s, g, a0)
 
     def post_optimise(self, s: torch.Tensor, g: torch.Tensor, a0: torch.Tensor) -> np.ndarray:
-        """Gradient ascent on R(Q(s, a), g) w.r.t. a from a0; returns the best iterate."""
+        """Gradient ascent on R(Q(s, a), g) w.r.t. a from a0, each iterate projected onto the
+        box [-1, 1]^3 and the trust region |a - a0| <= post_opt_radius; returns the best one."""
+        r_max = self.config.post_opt_radius
+        lo = torch.clamp(a0 - r_max, min=-1.0)
+        hi = torch.clamp(a0 + r_max, max=1.0)
         a = a0.clone().requires_grad_(True)
         opt = torch.optim.Adam([a], lr=self.config.post_opt_lr)
         for p in self.critic.parameters():
@@ -275,7 +283,7 @@ class AprgAgent:
                 (-r.sum()).backward()
                 opt.step()
                 with torch.no_grad():
-                    a.clamp_(-1.0, 1.0)
+                    a.copy_(torch.minimum(torch.maximum(a, lo), hi))
             with torch.no_grad():
                 r = predicted_reward(self._q(s, a), g)
                 better = r > best_r

@@ -24,6 +24,7 @@ Search spaces (``suggest``; "log" = log-uniform):
 | | warmup_action (alpha, beta, speed; normalised) | [-0.3, 0.3], [-0.2, 1.0], [-0.6, 0.8] |
 | | warmup_std, explore_std | [0.05, 0.6], [0, 0.15] |
 | | post_opt_steps, post_opt_lr (aprg only) | int [5, 60], log [0.005, 0.2]; prg: 0 |
+| | post_opt_radius (aprg only; normalised) | log [0.02, 2] (2: unconstrained; added at trial 35) |
 | | goal_jitter (m) | [0, 0.3] |
 | ddpg, td3, sac, her | learning_rate | log [1e-4, 1e-2] |
 | | batch_size | {32, 64, 128, 256} |
@@ -177,6 +178,7 @@ def _suggest_aprg(trial: optuna.Trial, method: str) -> dict[str, Any]:
     if method == "aprg":
         hp["post_opt_steps"] = trial.suggest_int("post_opt_steps", 5, 60)
         hp["post_opt_lr"] = trial.suggest_float("post_opt_lr", 0.005, 0.2, log=True)
+        hp["post_opt_radius"] = trial.suggest_float("post_opt_radius", 0.02, 2.0, log=True)
     else:
         hp["post_opt_steps"] = 0
     return hp
@@ -271,7 +273,11 @@ def default_params(method: str) -> dict[str, Any]:
             "goal_jitter": c.goal_jitter,
         }
         if method == "aprg":
-            p |= {"post_opt_steps": c.post_opt_steps, "post_opt_lr": c.post_opt_lr}
+            p |= {
+                "post_opt_steps": c.post_opt_steps,
+                "post_opt_lr": c.post_opt_lr,
+                "post_opt_radius": c.post_opt_radius,
+            }
         return p
     off = {
         "learning_rate": 1e-3,
@@ -298,8 +304,11 @@ def default_params(method: str) -> dict[str, Any]:
 
 
 def params_to_hyperparams(method: str, params: dict[str, Any]) -> dict[str, Any]:
-    """Turn a trial's Optuna parameters into the method's hyperparameter dict (run_method's)."""
-    trial = optuna.trial.FixedTrial(dict(params))
+    """Turn a trial's Optuna parameters into the method's hyperparameter dict (run_method's).
+
+    A parameter the trial does not have (added to the search space after it ran) takes the
+    method's default, which is what that trial ran with."""
+    trial = optuna.trial.FixedTrial(default_params(method) | dict(params))
     return suggest(trial, method)
 
 
