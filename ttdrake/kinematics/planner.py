@@ -9,7 +9,8 @@ One ``plan`` call:
    ``ik_polish``) and the hit joint velocity qd_hit = J^-1 V_TR, where V_TR may add a spin
    about the face normal of at most ``max_normal_spin`` (it changes neither the normal nor the
    face's normal velocity anywhere on the blade) chosen to spare the slow A2;
-3. Ruckig segments: current state -> (q_hit, qd_hit, 0) in exactly the time left until the hit,
+3. Ruckig (or KTO, ``PlannerConfig.trajectory_backend``) segments: current state ->
+   (q_hit, qd_hit, 0) in exactly the time left until the hit,
    follow-through to rest, return to the ready pose;
 4. checks on the 4 ms command grid (the samples the controller receives): joint position,
    velocity and acceleration limits, and collisions (arm, racket, pedestal, table, net, floor):
@@ -31,6 +32,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 
 from ttdrake.kinematics.collision import CollisionScreen
 from ttdrake.kinematics.ik import RacketIk, hit_joint_velocity_with_normal_spin
+from ttdrake.kinematics.kto import KtoBackend
 from ttdrake.kinematics.robot import (
     NUM_JOINTS,
     Q_MAX,
@@ -110,6 +112,10 @@ class PlannerConfig:
     # rad/s, largest spin about the face normal allowed at the hit (0: the racket does not
     # rotate at all); see ``hit_joint_velocity_with_normal_spin``.
     max_normal_spin: float = 3.0
+    # Segment generator: "ruckig" (``RuckigBackend``, jerk-limited, time-optimal) or "kto"
+    # (``ttdrake.kinematics.kto.KtoBackend``, Drake's KinematicTrajectoryOptimization);
+    # benchmarks/trajectory_backends.py compares them.
+    trajectory_backend: str = "ruckig"
 
 
 @dataclass
@@ -134,7 +140,7 @@ class StrokePlanner:
         self.model = model if model is not None else build_robot_model()
         self.config = config if config is not None else PlannerConfig()
         self.ik = RacketIk(self.model)
-        self.backend = RuckigBackend()
+        self.backend = _make_backend(self.config.trajectory_backend)
         self.screen = CollisionScreen(self.model)
         self.q_ready = np.asarray(self.config.q_ready, dtype=float)
 
@@ -265,6 +271,15 @@ class StrokePlanner:
                 names = self.model.colliding_pairs(q[k]) or ["(touching)"]
                 return f"collision {names} at t = {times[k]:.3f} s"
         return ""
+
+
+def _make_backend(name: str) -> RuckigBackend | KtoBackend:
+    """The trajectory backend named in ``PlannerConfig.trajectory_backend``."""
+    if name == "ruckig":
+        return RuckigBackend()
+    if name == "kto":
+        return KtoBackend()
+    raise ValueError(f"unknown trajectory_backend {name!r} (use 'ruckig' or 'kto')")
 
 
 def limit_violations(q: np.ndarray, dt: float) -> int:
