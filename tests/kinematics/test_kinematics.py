@@ -321,3 +321,27 @@ def test_hit_spin_is_about_the_normal_only_and_spares_a2(planner, model):
         assert np.dot(V[3:] + np.cross(V[:3], r), n) == pytest.approx(np.dot(V[3:], n), abs=1e-12)
     # The choice never asks more of the slowest joint than the spin-free solution.
     assert np.max(np.abs(qd) / QDD_MAX) <= np.max(np.abs(qd0) / QDD_MAX) + 1e-12
+
+
+def test_follow_through_brakes_each_joint_over_its_shortest_distance():
+    """Unsynchronised braking: from v0 with zero acceleration, a jerk-limited stop at limits
+    (a, j) takes v0 / a + a / j and covers v0 (v0 / a + a / j) / 2 (a symmetric velocity ramp),
+    for every joint on its own, whatever the other joints do."""
+    from ttdrake.kinematics.trajectory import RuckigBackend
+
+    backend = RuckigBackend()
+    v0 = np.array([2.0, 1.0, -4.0, 3.0, -5.0, 8.0])  # rad/s
+    q0 = np.zeros(6)
+    seg = backend.to_rest(JointState(q0, v0))
+    np.testing.assert_allclose(seg.end.qd, 0.0, atol=1e-9)
+    a, j = backend.qdd_max, backend.qddd_max
+    assert np.all(np.abs(v0) > a**2 / j)  # every joint reaches its acceleration limit
+    distance = np.sign(v0) * np.abs(v0) * (np.abs(v0) / a + a / j) / 2.0
+    np.testing.assert_allclose(seg.end.q - q0, distance, rtol=1e-9, atol=1e-12)
+    # the slowest joint (A2 here) sets the segment's length; the others are at rest before it
+    assert seg.duration == pytest.approx(np.max(np.abs(v0) / a + a / j), rel=1e-9)
+    times = np.linspace(0.0, seg.duration, 400)
+    q, qd, _ = seg.evaluate(times)
+    stopped = times > (np.abs(v0[2]) / a[2] + a[2] / j[2]) + 1e-6
+    np.testing.assert_allclose(qd[stopped, 2], 0.0, atol=1e-9)
+    np.testing.assert_allclose(q[stopped, 2], distance[2], atol=1e-9)

@@ -109,6 +109,23 @@ def spline_from_ruckig(traj: Trajectory) -> JerkSpline:
         if prof.accel.duration > 0.0:
             raise TrajectoryError("Ruckig profile with a final acceleration phase")
         starts, coeffs = _dof_phases(prof)
+        if starts:
+            # Without time synchronisation a joint may finish before the others: from then on
+            # it keeps its final state (Ruckig's own continuation: constant acceleration, here
+            # zero at every target this planner sets).
+            t_end = float(np.sum(prof.t)) + float(prof.brake.duration)
+            if t_end < duration - _KNOT_MERGE:
+                p0, v0, a0, j0 = coeffs[-1]
+                dl = t_end - starts[-1]
+                starts.append(t_end)
+                coeffs.append(
+                    (
+                        p0 + dl * (v0 + dl * (a0 / 2.0 + dl * j0 / 6.0)),
+                        v0 + dl * (a0 + dl * j0 / 2.0),
+                        a0 + dl * j0,
+                        0.0,
+                    )
+                )
         per_dof.append((np.asarray(starts), np.asarray(coeffs, float).reshape(-1, 4)))
         all_knots.extend(starts)
     knots = np.unique(np.clip(np.asarray(all_knots), 0.0, duration))
@@ -296,10 +313,12 @@ class RuckigBackend:
         return self._calculate(inp)
 
     def to_rest(self, start: JointState) -> JerkSpline:
-        """Bring every joint to rest together (velocity interface), the follow-through."""
+        """Bring every joint to rest as fast as its own limits allow (velocity interface, not
+        time-synchronised), the follow-through: each joint brakes over its shortest distance
+        instead of stretching its braking to the slowest joint's (A2's) time."""
         inp = self._input(start)
         inp.control_interface = ControlInterface.Velocity
-        inp.synchronization = Synchronization.Time
+        inp.synchronization = Synchronization.No
         inp.target_velocity = np.zeros(NUM_JOINTS)
         inp.target_acceleration = np.zeros(NUM_JOINTS)
         return self._calculate(inp)
