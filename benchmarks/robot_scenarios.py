@@ -1,13 +1,15 @@
-"""APRG on every scenario under the robot noise profile, beside the paper's real-robot table.
+"""APRG and PRG on every scenario under the robot noise profile, beside the paper's robot table.
 
-For each scenario: APRG learns for 200 balls (30 warm-up) under the "robot" noise profile
-(estimation noise on the hitting state, execution noise on the racket), and the error to the
-goal over the last 50 balls is reported as in the paper's Table (total, |x|, |y| in mm; hit and
-return rates), next to the paper's real-robot figures and the scenario's fixed-action noise floor
-(the landing spread of one fixed action under the same noise). Writes
-benchmarks/results/robot_scenarios.json and .md.
+For each scenario and method: the agent learns for 200 balls (30 warm-up) under the "robot" noise
+profile (estimation noise on the hitting state, execution noise on the racket), and the error to
+the goal over the last 50 balls is reported as in the paper's Table (total, |x|, |y| in mm; hit
+and return rates), next to the paper's real-robot figures and the scenario's fixed-action noise
+floor (the landing spread of one fixed action under the same noise). APRG is ``AprgConfig``'s
+defaults with the model-prior critic (``--paper-critic``: the paper's); PRG is the same without
+the post-optimisation (``post_opt_steps = 0``). Writes benchmarks/results/robot_scenarios.json
+and .md (after every scenario, so a killed run keeps what it finished).
 
-    python benchmarks/robot_scenarios.py [--seeds 3] [--scenarios serve machine_fixed ...]
+    python benchmarks/robot_scenarios.py [--seeds 3] [--methods aprg prg] [--scenarios ...]
 """
 
 from __future__ import annotations
@@ -69,7 +71,7 @@ PAPER = {
 }
 
 
-def run_one(scenario: str, seed: int, episodes: int, critic_prior: bool) -> dict:
+def run_one(scenario: str, method: str, seed: int, episodes: int, critic_prior: bool) -> dict:
     import torch
 
     from ttdrake.learning.aprg import AprgAgent, AprgConfig
@@ -81,6 +83,8 @@ def run_one(scenario: str, seed: int, episodes: int, critic_prior: bool) -> dict
     torch.set_num_threads(1)
     problem = OneStepProblem(make_scenario(scenario), noise=noise_profile("robot"))
     config = AprgConfig(seed=seed, critic_prior=critic_prior)
+    if method == "prg":
+        config = AprgConfig(seed=seed, critic_prior=critic_prior, post_opt_steps=0)
     hist = run_learning(problem, AprgAgent(config), episodes, seed=1000 + seed)
     land = np.asarray(hist.landing)[-50:]
     goal = np.asarray(hist.goal)[-50:]
@@ -117,6 +121,7 @@ def main() -> None:
         "--paper-critic", action="store_true", help="the paper's critic instead of the model prior"
     )
     parser.add_argument("--scenarios", nargs="*", default=list(SCENARIO_NAMES))
+    parser.add_argument("--methods", nargs="*", default=["aprg", "prg"], choices=["aprg", "prg"])
     args = parser.parse_args()
     t0 = time.time()
     payload = {
@@ -125,6 +130,7 @@ def main() -> None:
         "evaluation_seeds": [100 + k for k in range(args.seeds)],
         "noise": "robot",
         "critic": "paper" if args.paper_critic else "model prior",
+        "methods": args.methods,
         "metric": "last 50 of the episodes: mean distance to goal, mean |dx|, mean |dy| (mm)",
         "scenarios": {},
     }
@@ -132,44 +138,48 @@ def main() -> None:
     with ProcessPoolExecutor(args.workers) as pool:
         floors = {s: pool.submit(noise_floor, s, 7) for s in args.scenarios}
         futures = {
-            (s, k): pool.submit(run_one, s, 100 + k, args.episodes, not args.paper_critic)
+            (s, m, k): pool.submit(run_one, s, m, 100 + k, args.episodes, not args.paper_critic)
             for s in args.scenarios
+            for m in args.methods
             for k in range(args.seeds)
         }
         for s in args.scenarios:
-            runs = [futures[(s, k)].result() for k in range(args.seeds)]
-            keys = ("error_mm", "x_mm", "y_mm", "hit_rate", "return_rate")
-            row = {k: float(np.mean([r[k] for r in runs])) for k in keys}
-            row["per_seed_error_mm"] = [r["error_mm"] for r in runs]
-            row["fixed_action_floor_mm"] = floors[s].result()
-            row["error_over_floor"] = row["error_mm"] / row["fixed_action_floor_mm"]
-            row["paper"] = PAPER.get(s)
-            table[s] = row
+            floor = floors[s].result()
+            entry = {"fixed_action_floor_mm": floor, "paper": PAPER.get(s), "methods": {}}
+            for m in args.methods:
+                runs = [futures[(s, m, k)].result() for k in range(args.seeds)]
+                keys = ("error_mm", "x_mm", "y_mm", "hit_rate", "return_rate")
+                row = {k: float(np.mean([r[k] for r in runs])) for k in keys}
+                row["per_seed_error_mm"] = [r["error_mm"] for r in runs]
+                row["error_over_floor"] = row["error_mm"] / floor
+                row["config"] = runs[0]["config"]
+                entry["methods"][m] = row
+                print(
+                    f"{s:22s} {m:5s} error {row['error_mm']:6.1f} mm  floor {floor:6.1f} mm  "
+                    f"ratio {row['error_over_floor']:.2f}  return {row['return_rate']:.2f}",
+                    flush=True,
+                )
+            table[s] = entry
             payload["wall_s"] = time.time() - t0
-            # Written after every scenario: a killed run keeps what it finished.
             (RESULTS / "robot_scenarios.json").write_text(json.dumps(payload, indent=2) + "\n")
-            print(
-                f"{s:22s} error {row['error_mm']:6.1f} mm  floor "
-                f"{row['fixed_action_floor_mm']:6.1f} mm  return {row['return_rate']:.2f}",
-                flush=True,
-            )
     lines = [
-        "| scenario | error mm | x | y | hit | return | floor mm | paper error | paper x | "
-        "paper y | paper hit | paper return |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| scenario | method | error mm | x | y | hit | return | floor mm | error / floor | "
+        "paper error | paper x | paper y | paper hit | paper return |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for s, r in table.items():
-        p = r["paper"] or {}
-        lines.append(
-            f"| {s} | {r['error_mm']:.0f} | {r['x_mm']:.0f} | {r['y_mm']:.0f} | "
-            f"{100 * r['hit_rate']:.0f}% | {100 * r['return_rate']:.0f}% | "
-            f"{r['fixed_action_floor_mm']:.0f} | {p.get('error', '-')} | {p.get('x', '-')} | "
-            f"{p.get('y', '-')} | {100 * p['hit']:.0f}% | {100 * p['return']:.0f}% |"
+    for s, entry in table.items():
+        p = entry["paper"] or {}
+        paper = (
+            f"{p['error']} | {p['x']} | {p['y']} | {100 * p['hit']:.0f}% | {100 * p['return']:.0f}%"
             if p
-            else f"| {s} | {r['error_mm']:.0f} | {r['x_mm']:.0f} | {r['y_mm']:.0f} | "
-            f"{100 * r['hit_rate']:.0f}% | {100 * r['return_rate']:.0f}% | "
-            f"{r['fixed_action_floor_mm']:.0f} | - | - | - | - | - |"
+            else "- | - | - | - | -"
         )
+        for m, r in entry["methods"].items():
+            lines.append(
+                f"| {s} | {m.upper()} | {r['error_mm']:.0f} | {r['x_mm']:.0f} | {r['y_mm']:.0f} | "
+                f"{100 * r['hit_rate']:.0f}% | {100 * r['return_rate']:.0f}% | "
+                f"{entry['fixed_action_floor_mm']:.0f} | {r['error_over_floor']:.2f} | {paper} |"
+            )
     (RESULTS / "robot_scenarios.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
