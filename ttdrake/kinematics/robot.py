@@ -36,9 +36,10 @@ the smallest feasible fraction over the scenarios 0.745 at 0 deg, 0.55 at -25, 0
 (scans of the base over x_T -0.72 .. -0.84 m and z_T -0.76 .. -0.60 m at 25 and 30 deg traded
 the serves against the recorded rallies without raising the minimum above 0.81).
 
-Ready pose (choose): forearm up, racket upright in front of the wrist; A1 turned 9 deg towards
--y_T (the serves come to the robot's backhand side), A2 and A3 a little behind the typical hit so
-that they can build their hit speed, A5 at 54 deg for the pitched racket. Chosen by a coordinate
+Ready pose (choose): forearm up, racket upright in front of the wrist; A1 at -9 deg (the arm
+turned a little towards +y_T, where the search found more of the scenarios' hits), A2 and A3 a
+little behind the typical hit so that they can build their hit speed, A5 at 54 deg for the
+pitched racket. Chosen by a coordinate
 search (steps of 6, 3 and 1.5 deg per joint) on the feasible fraction of the scenarios' hitting
 states (minimum over the scenarios plus the mean).
 """
