@@ -1,8 +1,8 @@
 """The hardware plant: the KR6 over RSI and the stereo cameras, with the simulated plant's ports.
 
-:func:`add_hardware_plant` adds an :class:`~ttdrake.hardware.rsi_system.RsiArmSystem` (as
-:class:`RsiArmWithClockSystem`), a :class:`~ttdrake.hardware.camera_system.StereoCameraSystem`
-and a :class:`CaptureClockSystem` to a builder;
+:func:`add_hardware_plant` adds an :class:`~ttdrake.hardware.rsi_system.RsiArmSystem`, a
+:class:`~ttdrake.hardware.camera_system.StereoCameraSystem` and a :class:`CaptureClockSystem` to
+a builder;
 :func:`build_hardware_plant` wraps them in a Diagram that exports exactly the ports of
 ARCHITECTURE.md, so a controller diagram cannot tell it from the simulated plant:
 
@@ -20,7 +20,7 @@ One clock. Camera frames and joint states are stamped on ``time.monotonic`` by t
 (frames at mid-exposure, see :mod:`ttdrake.hardware.latency`); the RSI system maps context time
 onto that clock with an offset it latches at its first update, and stamps commands with it. The
 plant's :class:`CaptureClockSystem` maps the frame pair's capture time back onto the diagram
-clock with that same offset (the arm system here also outputs it, ``arm.clock_offset``), so the
+clock with that same offset (the arm system's ``arm.clock_offset`` output), so the
 estimator's measurement times, the hit prediction and the commands share one clock. Its output
 ``stereo.capture_time`` (s, diagram clock; the mean of the left and right capture times, -inf
 before the first pair) goes to ``BallEstimatorSystem``'s ``capture_time`` input
@@ -70,21 +70,6 @@ HARDWARE_PLANT_OUTPUTS = (
 )
 #: Exported in addition with ``build_hardware_plant(..., export_capture_time=True)``.
 HARDWARE_PLANT_TIMING_OUTPUTS = ("stereo.capture_time",)
-
-
-class RsiArmWithClockSystem(RsiArmSystem):
-    """:class:`RsiArmSystem` that also outputs ``arm.clock_offset``: ``time.monotonic`` minus
-    context time (s, 1), the offset it stamps commands with (NaN before its first update)."""
-
-    def __init__(self, *args, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
-        self.DeclareVectorOutputPort(
-            "arm.clock_offset", 1, self._calc_offset, prerequisites_of_calc={self.xd_ticket()}
-        )
-
-    def _calc_offset(self, context: Context, output: BasicVector) -> None:
-        # RsiArmSystem's clock state: the offset latched at its first update
-        output.SetFromVector(context.get_discrete_state(self._clock).get_value())
 
 
 class CaptureClockSystem(LeafSystem):
@@ -146,7 +131,7 @@ def add_hardware_plant(
     """Add the arm and camera systems for the given (caller-owned) drivers to ``builder``."""
     config = config or HardwarePlantConfig()
     arm = builder.AddNamedSystem(
-        "rsi_arm", RsiArmWithClockSystem(rsi, config.control_period_s, q_initial=q_initial)
+        "rsi_arm", RsiArmSystem(rsi, config.control_period_s, q_initial=q_initial)
     )
     size = cameras.size or (config.image_width, config.image_height)
     cams = builder.AddNamedSystem(

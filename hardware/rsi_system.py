@@ -6,7 +6,10 @@ Ports (ARCHITECTURE.md):
 - output ``arm.position_measured``: the controller's AIPos (rad, 6);
 - output ``arm.velocity_estimated``: joint velocity from successive AIPos (rad/s, 6);
 - output ``arm.time_measured``: when that measurement was received (``time.monotonic`` s, 1);
-  not part of the shared port table, kept for latency compensation downstream.
+  not part of the shared port table, kept for latency compensation downstream;
+- output ``arm.clock_offset``: ``time.monotonic`` minus context time (s, 1), the offset the
+  commands are stamped with (NaN before the first update); the hardware plant maps camera
+  capture times onto the diagram clock with it.
 
 The system is discrete at a fixed rate. Its discrete state holds the latest measurement
 ``[q (6), v (6), t_measured (1)]`` and the offset between ``time.monotonic`` and context time
@@ -56,6 +59,9 @@ class RsiArmSystem(LeafSystem):
         self.DeclareVectorOutputPort(
             "arm.time_measured", 1, self._calc_t, prerequisites_of_calc=state
         )
+        self.DeclareVectorOutputPort(
+            "arm.clock_offset", 1, self._calc_offset, prerequisites_of_calc=state
+        )
 
     @property
     def driver(self) -> RsiDriver:
@@ -86,3 +92,6 @@ class RsiArmSystem(LeafSystem):
 
     def _calc_t(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(context.get_discrete_state(self._meas).get_value()[12:])
+
+    def _calc_offset(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(context.get_discrete_state(self._clock).get_value())
