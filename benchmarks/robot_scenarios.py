@@ -74,17 +74,16 @@ PAPER = {
 def run_one(scenario: str, method: str, seed: int, episodes: int, critic_prior: bool) -> dict:
     import torch
 
-    from ttdrake.learning.aprg import AprgAgent, AprgConfig
+    from ttdrake.learning.aprg import AprgAgent
     from ttdrake.learning.loop import run_learning
     from ttdrake.learning.problem import OneStepProblem
+    from ttdrake.learning.tuning import aprg_config
     from ttdrake.scenarios import make_scenario
     from ttdrake.scenarios.noise import noise_profile
 
     torch.set_num_threads(1)
     problem = OneStepProblem(make_scenario(scenario), noise=noise_profile("robot"))
-    config = AprgConfig(seed=seed, critic_prior=critic_prior)
-    if method == "prg":
-        config = AprgConfig(seed=seed, critic_prior=critic_prior, post_opt_steps=0)
+    config = aprg_config(method, {"critic_prior": critic_prior}, seed)  # prg: no post-opt
     hist = run_learning(problem, AprgAgent(config), episodes, seed=1000 + seed)
     land = np.asarray(hist.landing)[-50:]
     goal = np.asarray(hist.goal)[-50:]

@@ -39,9 +39,8 @@ the serves against the recorded rallies without raising the minimum above 0.81).
 Ready pose (choose): forearm up, racket upright in front of the wrist; A1 at -9 deg (the arm
 turned a little towards +y_T, where the search found more of the scenarios' hits), A2 and A3 a
 little behind the typical hit so that they can build their hit speed, A5 at 54 deg for the
-pitched racket. Chosen by a coordinate
-search (steps of 6, 3 and 1.5 deg per joint) on the feasible fraction of the scenarios' hitting
-states (minimum over the scenarios plus the mean).
+pitched racket. Chosen by a coordinate search (steps of 6, 3 and 1.5 deg per joint) on the
+feasible fraction of the scenarios' hitting states (minimum over the scenarios plus the mean).
 """
 
 from __future__ import annotations
@@ -89,13 +88,7 @@ Q_READY = np.array([-0.157, 0.138, -1.82, 0.0, 0.944, 0.0])  # rad
 
 # Racket frame on the flange, X_6R (the weld in racket.sdf, its bracket frame and racket_centre).
 RACKET_PITCH = np.deg2rad(25.0)  # rad, about y_6
-R_6R = np.array(
-    [
-        [np.cos(RACKET_PITCH), 0.0, np.sin(RACKET_PITCH)],
-        [0.0, 1.0, 0.0],
-        [-np.sin(RACKET_PITCH), 0.0, np.cos(RACKET_PITCH)],
-    ]
-)
+R_6R = RotationMatrix.MakeYRotation(RACKET_PITCH).matrix()
 p_6R = R_6R @ np.array([0.03, 0.0, 0.15])  # m
 
 

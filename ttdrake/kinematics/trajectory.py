@@ -41,6 +41,11 @@ class JointState:
     qdd: np.ndarray = field(default_factory=lambda: np.zeros(NUM_JOINTS))
 
 
+def _advance(p, v, a, j, d):
+    """(p, v, a) after d seconds of constant jerk j from (p, v, a); works elementwise."""
+    return p + d * (v + d * (a / 2.0 + d * j / 6.0)), v + d * (a + d * j / 2.0), a + d * j
+
+
 @dataclass(frozen=True)
 class JerkSpline:
     """Piecewise constant-jerk joint motion on shared knots (plain numpy, exact cubics).
@@ -67,11 +72,7 @@ class JerkSpline:
         tau = np.clip(np.asarray(tau, float), 0.0, self.duration)
         k = np.clip(np.searchsorted(self.knots, tau, side="right") - 1, 0, len(self.p) - 1)
         d = (tau - self.knots[k])[:, None]
-        p, v, a, j = self.p[k], self.v[k], self.a[k], self.j[k]
-        q = p + d * (v + d * (a / 2.0 + d * j / 6.0))
-        qd = v + d * (a + d * j / 2.0)
-        qdd = a + d * j
-        return q, qd, qdd
+        return _advance(self.p[k], self.v[k], self.a[k], self.j[k], d)
 
 
 def _dof_phases(profile) -> tuple[list[float], list[tuple]]:
@@ -115,17 +116,8 @@ def spline_from_ruckig(traj: Trajectory) -> JerkSpline:
             # zero at every target this planner sets).
             t_end = float(np.sum(prof.t)) + float(prof.brake.duration)
             if t_end < duration - _KNOT_MERGE:
-                p0, v0, a0, j0 = coeffs[-1]
-                dl = t_end - starts[-1]
+                coeffs.append((*_advance(*coeffs[-1], t_end - starts[-1]), 0.0))
                 starts.append(t_end)
-                coeffs.append(
-                    (
-                        p0 + dl * (v0 + dl * (a0 / 2.0 + dl * j0 / 6.0)),
-                        v0 + dl * (a0 + dl * j0 / 2.0),
-                        a0 + dl * j0,
-                        0.0,
-                    )
-                )
         per_dof.append((np.asarray(starts), np.asarray(coeffs, float).reshape(-1, 4)))
         all_knots.extend(starts)
     knots = np.unique(np.clip(np.asarray(all_knots), 0.0, duration))
@@ -146,16 +138,9 @@ def spline_from_ruckig(traj: Trajectory) -> JerkSpline:
             continue
         k = np.clip(np.searchsorted(starts, left + 0.5 * _KNOT_MERGE, side="right") - 1, 0, None)
         d = left - starts[k]
-        p0, v0, a0, j0 = c[k, 0], c[k, 1], c[k, 2], c[k, 3]
-        P[:, dof] = p0 + d * (v0 + d * (a0 / 2.0 + d * j0 / 6.0))
-        V[:, dof] = v0 + d * (a0 + d * j0 / 2.0)
-        A[:, dof] = a0 + d * j0
-        J[:, dof] = j0
-        dl = duration - starts[-1]
-        p0, v0, a0, j0 = c[-1]
-        end_q[dof] = p0 + dl * (v0 + dl * (a0 / 2.0 + dl * j0 / 6.0))
-        end_v[dof] = v0 + dl * (a0 + dl * j0 / 2.0)
-        end_a[dof] = a0 + dl * j0
+        P[:, dof], V[:, dof], A[:, dof] = _advance(c[k, 0], c[k, 1], c[k, 2], c[k, 3], d)
+        J[:, dof] = c[k, 3]
+        end_q[dof], end_v[dof], end_a[dof] = _advance(*c[-1], duration - starts[-1])
     spline = JerkSpline(knots, P, V, A, J, JointState(end_q, end_v, end_a))
     _check_continuity(spline, traj)
     return spline
