@@ -3,7 +3,12 @@
 Hitting states come from every learning scenario (``ttdrake.scenarios.make_scenario``), ``--balls``
 per scenario, each paired with an action drawn uniformly over the paper's action box (alpha
 U(-20, 20) deg, beta U(-30, 30) deg, racket speed U(0, 2) m/s). The planner plans from the ready
-pose at rest.
+pose at rest, with its default configuration: where the paper's blade roll (gamma) fails, it
+tries the rolls of ``PlannerConfig.roll_offsets_deg`` about the face normal (the bounce is the
+same). ``rolled_fraction`` is the share of feasible first plans that needed a roll, and
+``feasible_fraction_paper_roll`` the feasible fraction without the search.
+``feasible_fraction_other_seeds`` repeats the count on fresh hitting states (``--other-seeds``),
+which shows how much a 200-ball fraction varies.
 
 Lead time (choose, documented): the paper's robot starts moving on early predictions. A ball's
 lead is its flight time from the launch (the serve, the opponent's stroke, the machine; the
@@ -101,7 +106,7 @@ def command_grid(plan: StrokePlan, t0: float) -> np.ndarray:
 
 
 def _reason_key(reason: str) -> str:
-    return reason.split(":")[0].split(" at t")[0][:60]
+    return reason.split(":")[0].split(" at t")[0].split(" (")[0][:60]
 
 
 def feasibility(planner: StrokePlanner, states, leads: np.ndarray) -> tuple[float, dict]:
@@ -131,10 +136,11 @@ def run(args: argparse.Namespace) -> dict:
     pos_err, ang_err, vel_err = [0.0], [0.0], [0.0]
     violations = collisions = 0
     feasible, replan, reasons, replan_reasons, leads_used = {}, {}, {}, {}, {}
+    rolled_fraction = {}
     for name, (hit, t_flight, actions) in states.items():
         leads = t_flight - args.prediction_delay
         leads_used[name] = [float(np.min(leads)), float(np.median(leads)), float(np.max(leads))]
-        ok, why = 0, {}
+        ok, why, rolled = 0, {}, 0
         ok_re, why_re = 0, {}
         for i in range(len(hit)):
             request = StrokeRequest(hit[i, :3], hit[i, 3:6], actions[i], leads[i])
@@ -149,6 +155,7 @@ def run(args: argparse.Namespace) -> dict:
             else:
                 times_feasible_ms.append(dt_ms)
                 ok += 1
+                rolled += plan.roll != 0.0
                 e = executed_error(planner, plan, 0.0)
                 pos_err.append(e[0])
                 ang_err.append(e[1])
@@ -187,9 +194,23 @@ def run(args: argparse.Namespace) -> dict:
             violations += limit_violations(q_cmd, CONTROL_PERIOD)
             collisions += sum(planner.model.has_collisions(q) for q in q_cmd)
         feasible[name] = ok / len(hit)
+        rolled_fraction[name] = rolled / max(ok, 1)
         replan[name] = ok_re / len(hit)
         reasons[name] = why
         replan_reasons[name] = why_re
+    paper_roll = StrokePlanner(planner.model, PlannerConfig(roll_offsets_deg=()))
+    paper_roll.q_ready = planner.q_ready
+    feasible_paper_roll = {
+        name: feasibility(paper_roll, s, s[1] - args.prediction_delay)[0]
+        for name, s in states.items()
+    }
+    other_seeds = {}
+    for seed in args.other_seeds:
+        fresh = {name: hitting_states(name, args.balls, seed) for name in SCENARIO_NAMES}
+        other_seeds[str(seed)] = {
+            name: feasibility(planner, s, s[1] - args.prediction_delay)[0]
+            for name, s in fresh.items()
+        }
     by_delay = {}
     for delay in args.more_delays:
         by_delay[f"{delay:.2f}"] = {
@@ -216,6 +237,10 @@ def run(args: argparse.Namespace) -> dict:
         "collisions": int(collisions),
         "feasible_fraction": feasible,
         "feasible_fraction_min": min(feasible.values()),
+        "feasible_fraction_other_seeds": other_seeds,
+        "rolled_fraction": rolled_fraction,
+        "feasible_fraction_paper_roll": feasible_paper_roll,
+        "roll_offsets_deg": list(planner.config.roll_offsets_deg),
         "replan_feasible_fraction": replan,
         "rejection_reasons": reasons,
         "replan_rejection_reasons": replan_reasons,
@@ -241,6 +266,13 @@ def main() -> None:
     parser.add_argument("--more-delays", nargs="*", type=float, default=[0.20, 0.30])
     parser.add_argument("--fixed-leads", nargs="*", type=float, default=[0.35, 0.50, 0.80])
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--other-seeds",
+        nargs="*",
+        type=int,
+        default=[1, 2, 3],
+        help="feasible fractions only, on fresh hitting states (how much 200 balls vary)",
+    )
     parser.add_argument(
         "--out", type=Path, default=Path(__file__).parent / "results" / "planning.json"
     )

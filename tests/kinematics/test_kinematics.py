@@ -302,6 +302,33 @@ def test_collision_screen_never_clears_a_collision(model):
     assert np.mean(bound[~collided] > 0.0) > 0.85
 
 
+def test_screen_along_a_path_never_clears_a_collision(model):
+    """Conservative advancement: along dense joint-space paths that run into the table, the
+    pedestal and the arm itself, every sample SceneGraph finds in collision is a suspect (the
+    samples the screen skips are proven clear, never a colliding one)."""
+    from ttdrake.kinematics.collision import CollisionScreen
+
+    screen = CollisionScreen(model)
+    rng = np.random.default_rng(12)
+    # reach[j] bounds how far joint j can move any point of the covers, per radian: the arm's
+    # reach plus the racket for A1, the wrist-to-blade distance for A6.
+    assert 1.0 < screen.reach[0] < 1.5 and 0.15 < screen.reach[5] < 0.4
+    assert np.all(np.diff(screen.reach) <= 1e-12)
+    collided_total = 0
+    for _ in range(12):
+        a, b = rng.uniform(Q_MIN, Q_MAX, (2, 6))
+        q = a + np.linspace(0.0, 1.0, 300)[:, None] * (b - a)
+        suspects = set(screen.suspects_along(q).tolist())
+        collided = [k for k in range(len(q)) if model.has_collisions(q[k])]
+        collided_total += len(collided)
+        assert set(collided) <= suspects
+    assert collided_total > 50
+    # A slow stroke near the ready pose: clear throughout, and the screen proves it.
+    q = Q_READY + np.linspace(0.0, 0.3, 400)[:, None] * np.array([1.0, 0.5, -0.5, 1.0, 1.0, 1.0])
+    assert len(screen.suspects_along(q)) == 0
+    assert not any(model.has_collisions(qi) for qi in q[::20])
+
+
 def test_hit_spin_is_about_the_normal_only_and_spares_a2(planner, model):
     from ttdrake.kinematics.ik import hit_joint_velocity_with_normal_spin
     from ttdrake.kinematics.planner import racket_target
@@ -345,3 +372,93 @@ def test_follow_through_brakes_each_joint_over_its_shortest_distance():
     stopped = times > (np.abs(v0[2]) / a[2] + a[2] / j[2]) + 1e-6
     np.testing.assert_allclose(qd[stopped, 2], 0.0, atol=1e-9)
     np.testing.assert_allclose(q[stopped, 2], distance[2], atol=1e-9)
+
+
+def test_blade_roll_search_rescues_strokes_without_changing_the_hit(model):
+    """Rolling the blade about its normal (on top of the paper's gamma) moves the wrist but not
+    the bounce: the rolled plans hit with the paper's normal, blade centre and racket velocity,
+    and the search only ever adds feasible strokes to those of the paper's roll."""
+    from ttdrake.kinematics.planner import racket_target
+    from ttdrake.physics.racket import ALPHA_RANGE, BETA_RANGE, SPEED_RANGE
+    from ttdrake.scenarios import make_scenario
+
+    rng = np.random.default_rng(3)
+    balls = make_scenario("serve").sample(rng, 40)
+    hit = np.asarray(balls.hit_state)
+    actions = np.stack(
+        [
+            rng.uniform(*ALPHA_RANGE, 40),
+            rng.uniform(*BETA_RANGE, 40),
+            rng.uniform(*SPEED_RANGE, 40),
+        ],
+        axis=1,
+    )
+    paper_only = StrokePlanner(model, PlannerConfig(roll_offsets_deg=()))
+    searching = StrokePlanner(model)
+    start = JointState(Q_READY)
+    rescued = 0
+    for i in range(len(hit)):
+        # Short leads (0.45 s) so that the paper's roll is often too slow.
+        request = StrokeRequest(hit[i, :3], hit[i, 3:6], actions[i], 0.45)
+        base = paper_only.plan(request, start, 0.0)
+        plan = searching.plan(request, start, 0.0)
+        if base.feasible:
+            assert plan.feasible and plan.roll == 0.0
+            continue
+        if not plan.feasible:
+            assert "every other blade roll" in plan.reason
+            continue
+        rescued += 1
+        assert plan.roll != 0.0
+        paper = racket_target(request)
+        s = plan.trajectory.sample(plan.t_hit)
+        X = model.X_TR(s.q)
+        R, R0 = X.rotation().matrix(), paper.X_TR.rotation().matrix()
+        np.testing.assert_allclose(X.translation(), paper.X_TR.translation(), atol=1e-4)
+        np.testing.assert_allclose(R[:, 0], R0[:, 0], atol=1e-6)  # the same face normal
+        # The blade is rolled about that normal by exactly plan.roll.
+        assert np.arctan2(R[:, 1] @ R0[:, 2], R[:, 1] @ R0[:, 1]) == pytest.approx(
+            plan.roll, abs=1e-6
+        )
+        V = model.racket_spatial_velocity(s.q, s.qd)
+        np.testing.assert_allclose(V[3:], paper.V_TR[3:], atol=1e-3)
+        assert abs(np.dot(np.cross(V[:3], R[:, 0]), R[:, 0])) < 1e-9
+    assert rescued >= 3
+
+
+def test_planner_config_rejects_bad_values():
+    for bad in (
+        {"time_scale": 0.0},
+        {"time_scale": 1.5},
+        {"control_period": -0.004},
+        {"roll_offsets_deg": (0.0,)},
+        {"roll_offsets_deg": (float("nan"),)},
+        {"roll_offsets_deg": (200.0,)},
+    ):
+        with pytest.raises(ValueError):
+            PlannerConfig(**bad)
+
+
+def test_segment_position_extrema_are_exact():
+    """JerkSpline.position_extrema against dense sampling of Ruckig segments that overshoot
+    (a hit velocity pointing away from the start makes joints pass their end positions)."""
+    from ttdrake.kinematics.trajectory import RuckigBackend
+
+    backend = RuckigBackend()
+    rng = np.random.default_rng(5)
+    overshoots = 0
+    for _ in range(20):
+        target = JointState(Q_READY + rng.normal(0.0, 0.4, 6), rng.normal(0.0, 1.5, 6) * 0.3)
+        for seg in (
+            backend.to_state(JointState(Q_READY), target, minimum_duration=0.9),
+            backend.to_rest(target),
+        ):
+            q = seg.evaluate(np.linspace(0.0, seg.duration, 20001))[0]
+            lo, hi = seg.position_extrema()
+            np.testing.assert_allclose(lo, q.min(axis=0), atol=1e-7)
+            np.testing.assert_allclose(hi, q.max(axis=0), atol=1e-7)
+            # An extremum inside the segment, not at its ends: the case the roots are for.
+            overshoots += np.any(hi > np.maximum(q[0], q[-1]) + 1e-3) or np.any(
+                lo < np.minimum(q[0], q[-1]) - 1e-3
+            )
+    assert overshoots >= 10

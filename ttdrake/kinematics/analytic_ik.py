@@ -15,6 +15,8 @@ warm-start Drake's InverseKinematics on the chosen branch.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 A1_Z = 0.400  # m, A2 axis above the base
@@ -62,48 +64,60 @@ def flange_pose(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return R_B6, wrist_centre(q) + FLANGE * R_B6[:, 0]
 
 
-def inverse_flange(R_B6: np.ndarray, p_B6: np.ndarray) -> list[np.ndarray]:
+def inverse_flange(R_B6: np.ndarray, p_B6: np.ndarray) -> list[list[float]]:
     """Every joint solution (rad, A4 and A6 in [-pi, pi]) that puts the flange at (R_B6, p_B6).
 
     Joint limits are not applied here; an empty list means the wrist centre is out of reach.
     """
-    p_BW = p_B6 - FLANGE * R_B6[:, 0]
+    # Scalar math with the math module: numpy's per-call cost dominates on single numbers.
+    p_BW = np.asarray(p_B6, float) - FLANGE * np.asarray(R_B6, float)[:, 0]
+    x, y, z = (float(c) for c in p_BW)
     solutions = []
     for shoulder in (1.0, -1.0):
-        q1 = -np.arctan2(shoulder * p_BW[1], shoulder * p_BW[0])
-        u = shoulder * np.hypot(p_BW[0], p_BW[1]) - A2_X
-        v = p_BW[2] - A1_Z
+        q1 = -math.atan2(shoulder * y, shoulder * x)
+        u = shoulder * math.hypot(x, y) - A2_X
+        v = z - A1_Z
         c = (u * u + v * v - UPPER_ARM**2 - FOREARM**2) / (2.0 * UPPER_ARM * FOREARM)
         if abs(c) > 1.0:
             continue
         for elbow in (1.0, -1.0):
-            d = elbow * np.arccos(c)
-            a = np.arctan2(v, u) - np.arctan2(FOREARM * np.sin(d), UPPER_ARM + FOREARM * np.cos(d))
+            d = elbow * math.acos(c)
+            a = math.atan2(v, u) - math.atan2(
+                FOREARM * math.sin(d), UPPER_ARM + FOREARM * math.cos(d)
+            )
             q2 = -a
             s = _PHI - (a + d)  # q2 + q3
             M = (rot_z(-q1) @ rot_y(s)).T @ R_B6  # R_36 = Rx(-q4) Ry(q5) Rx(-q6)
-            c5 = np.clip(M[0, 0], -1.0, 1.0)
+            m00, m01, m02 = float(M[0, 0]), float(M[0, 1]), float(M[0, 2])
+            m10, m11, m20, m21 = float(M[1, 0]), float(M[1, 1]), float(M[2, 0]), float(M[2, 1])
+            c5 = min(max(m00, -1.0), 1.0)
             for flip in (1.0, -1.0):
-                q5 = flip * np.arccos(c5)
-                s5 = np.sin(q5)
+                q5 = flip * math.acos(c5)
+                s5 = math.sin(q5)
                 if abs(s5) < 1e-9:  # wrist singular: put all the roll on A6
-                    q4, q6 = 0.0, -np.arctan2(M[2, 1], M[1, 1])
+                    q4, q6 = 0.0, -math.atan2(m21, m11)
                 else:
-                    q6 = -np.arctan2(M[0, 1] / s5, M[0, 2] / s5)
-                    q4 = -np.arctan2(M[1, 0] / s5, -M[2, 0] / s5)
-                solutions.append(np.array([q1, q2, s - q2, q4, q5, q6]))
+                    q6 = -math.atan2(m01 / s5, m02 / s5)
+                    q4 = -math.atan2(m10 / s5, -m20 / s5)
+                solutions.append([q1, q2, s - q2, q4, q5, q6])
     return solutions
+
+
+# A4 and A6 may also sit one turn further either way (their ranges exceed 2 pi): every pair of
+# shifts, A4's outer, in the order (0, 0), (0, 2 pi), (0, -2 pi), (2 pi, 0), ...
+_TURNS = np.array([0.0, 2.0 * np.pi, -2.0 * np.pi])
+_SHIFTS = np.zeros((9, 6))
+_SHIFTS[:, 3] = np.repeat(_TURNS, 3)
+_SHIFTS[:, 5] = np.tile(_TURNS, 3)
 
 
 def inverse_within_limits(
     R_B6: np.ndarray, p_B6: np.ndarray, q_min: np.ndarray, q_max: np.ndarray
-) -> list[np.ndarray]:
-    """Solutions of ``inverse_flange`` with A4/A6 shifted by +-2 pi, kept if inside the limits."""
-    out = []
-    for q in inverse_flange(R_B6, p_B6):
-        for d4 in (0.0, 2.0 * np.pi, -2.0 * np.pi):
-            for d6 in (0.0, 2.0 * np.pi, -2.0 * np.pi):
-                qq = q + np.array([0.0, 0.0, 0.0, d4, 0.0, d6])
-                if np.all(qq >= q_min) and np.all(qq <= q_max):
-                    out.append(qq)
-    return out
+) -> np.ndarray:
+    """Solutions of ``inverse_flange`` with A4/A6 shifted by +-2 pi, kept if inside the limits:
+    shape (m, 6), in ``inverse_flange``'s order with the shifts innermost (m may be 0)."""
+    solutions = inverse_flange(R_B6, p_B6)
+    if not solutions:
+        return np.zeros((0, 6))
+    q = (np.asarray(solutions)[:, None, :] + _SHIFTS[None, :, :]).reshape(-1, 6)
+    return q[np.all((q >= q_min) & (q <= q_max), axis=1)]

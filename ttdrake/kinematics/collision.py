@@ -157,7 +157,41 @@ class CollisionScreen:
         self._box_R = np.array([boxes[g][0] for g in box_list])
         self._box_p = np.array([boxes[g][1] for g in box_list])
         self._box_h = np.array([boxes[g][2] for g in box_list])
+        self._work = _work(len(self._cap_r))
+        self.reach = self._reach()
+        # The kernels' arguments after q: the base pose, the covers, the pairs, the boxes.
+        self._scene = (
+            self._X_TB[:3, :3].copy(),
+            self._X_TB[:3, 3].copy(),
+            self._cap_a,
+            self._cap_b,
+            self._cap_r,
+            self._cap_body,
+            self._cap_k,
+            self._cc,
+            self._cb,
+            self._box_R,
+            self._box_p,
+            self._box_h,
+            self._work,
+        )
         self._check_fk()
+
+    def _reach(self) -> np.ndarray:
+        """reach[j] (m): an upper bound, in every configuration, on the distance from joint j's
+        origin (a point on its axis) to any point of the covers it moves, so that turning joint
+        j by dq moves no such point by more than |dq| reach[j]. By the triangle inequality: the
+        joint offsets out to the cover's body (their lengths, whatever the rotations), plus the
+        cover's farthest end from that body's origin, plus its radius."""
+        offsets = np.linalg.norm(_OFFSETS, axis=1)
+        ends = np.maximum(np.linalg.norm(self._cap_a, axis=1), np.linalg.norm(self._cap_b, axis=1))
+        reach = np.zeros(6)
+        for j in range(6):
+            for c in np.flatnonzero(self._cap_body >= j):
+                body = min(int(self._cap_body[c]), 5)  # the racket rides on link_6's frame
+                chain = float(np.sum(offsets[j + 1 : body + 1]))
+                reach[j] = max(reach[j], chain + ends[c] + self._cap_r[c])
+        return reach
 
     def _check_fk(self) -> None:
         """The numpy chain must match the plant (fails loudly if the URDF changes)."""
@@ -182,23 +216,19 @@ class CollisionScreen:
         """
         q = np.ascontiguousarray(np.atleast_2d(q), dtype=float)
         out = np.empty(len(q))
-        _lower_bounds(
-            q,
-            self._X_TB[:3, :3].copy(),
-            self._X_TB[:3, 3].copy(),
-            self._cap_a,
-            self._cap_b,
-            self._cap_r,
-            self._cap_body,
-            self._cap_k,
-            self._cc,
-            self._cb,
-            self._box_R,
-            self._box_p,
-            self._box_h,
-            out,
-        )
+        _lower_bounds(q, *self._scene, out)
         return out
+
+    def suspects_along(self, q: np.ndarray) -> np.ndarray:
+        """Indices of the samples of a sequence of configurations q (N, 6), e.g. a trajectory's
+        command samples, that this screen cannot prove clear. Like ``suspects``, but after a
+        sample with clearance d it skips the samples that no cover point can have reached by
+        moving less than d / 2 (``reach``): far fewer bounds to compute along a smooth stroke.
+        """
+        q = np.ascontiguousarray(np.atleast_2d(q), dtype=float)
+        suspect = np.zeros(len(q), dtype=np.bool_)
+        _suspects_along(q, *self._scene, self.reach, suspect)
+        return np.flatnonzero(suspect)
 
     def first_collision(self, q: np.ndarray) -> int:
         """Index of the first configuration of q (N, 6) in collision (SceneGraph's verdict), or
@@ -279,94 +309,146 @@ _AXIS = np.array([0, 1, 1, 2, 1, 2], dtype=np.int64)
 
 
 @njit(cache=True)
-def _lower_bounds(
-    q, R_TB, p_TB, cap_a, cap_b, cap_r, cap_body, cap_k, cc, cb, box_R, box_p, box_h, out
-):
+def _bound_one(
+    qn, R_TB, p_TB, cap_a, cap_b, cap_r, cap_body, cap_k, cc, cb, box_R, box_p, box_h, work
+) -> float:
+    """The lower bounds for one configuration qn (6,): (over the pairs of moving covers, over
+    the pairs of a moving cover and a fixed box); ``CollisionScreen.lower_bound`` is the
+    smaller."""
+    Rb, pb, A, B, R, Rn, p = work
     m = cap_a.shape[0]
-    Rb = np.empty((7, 3, 3))
-    pb = np.empty((7, 3))
-    A = np.empty((m, 3))
-    B = np.empty((m, 3))
-    R = np.empty((3, 3))
-    Rn = np.empty((3, 3))
-    p = np.empty(3)
-    for n in range(q.shape[0]):
+    for r in range(3):
+        p[r] = p_TB[r]
+        for c in range(3):
+            R[r, c] = R_TB[r, c]
+    for i in range(6):
         for r in range(3):
-            p[r] = p_TB[r]
-            for c in range(3):
-                R[r, c] = R_TB[r, c]
-        for i in range(6):
-            for r in range(3):
-                p[r] += (
-                    R[r, 0] * _OFFSETS[i, 0] + R[r, 1] * _OFFSETS[i, 1] + R[r, 2] * _OFFSETS[i, 2]
-                )
-            co, si = math.cos(q[n, i]), math.sin(q[n, i])
-            ax = _AXIS[i]
-            for r in range(3):
-                c0, c1, c2 = R[r, 0], R[r, 1], R[r, 2]
-                if ax == 0:  # rotation about -z: columns 0, 1 mix
-                    Rn[r, 0] = c0 * co - c1 * si
-                    Rn[r, 1] = c0 * si + c1 * co
-                    Rn[r, 2] = c2
-                elif ax == 1:  # about +y: columns 0, 2 mix
-                    Rn[r, 0] = c0 * co - c2 * si
-                    Rn[r, 1] = c1
-                    Rn[r, 2] = c0 * si + c2 * co
-                else:  # about -x: columns 1, 2 mix
-                    Rn[r, 0] = c0
-                    Rn[r, 1] = c1 * co - c2 * si
-                    Rn[r, 2] = c1 * si + c2 * co
-            for r in range(3):
-                pb[i, r] = p[r]
-                for c in range(3):
-                    R[r, c] = Rn[r, c]
-                    Rb[i, r, c] = Rn[r, c]
+            p[r] += R[r, 0] * _OFFSETS[i, 0] + R[r, 1] * _OFFSETS[i, 1] + R[r, 2] * _OFFSETS[i, 2]
+        co, si = math.cos(qn[i]), math.sin(qn[i])
+        ax = _AXIS[i]
         for r in range(3):
-            pb[6, r] = pb[5, r]
+            c0, c1, c2 = R[r, 0], R[r, 1], R[r, 2]
+            if ax == 0:  # rotation about -z: columns 0, 1 mix
+                Rn[r, 0] = c0 * co - c1 * si
+                Rn[r, 1] = c0 * si + c1 * co
+                Rn[r, 2] = c2
+            elif ax == 1:  # about +y: columns 0, 2 mix
+                Rn[r, 0] = c0 * co - c2 * si
+                Rn[r, 1] = c1
+                Rn[r, 2] = c0 * si + c2 * co
+            else:  # about -x: columns 1, 2 mix
+                Rn[r, 0] = c0
+                Rn[r, 1] = c1 * co - c2 * si
+                Rn[r, 2] = c1 * si + c2 * co
+        for r in range(3):
+            pb[i, r] = p[r]
             for c in range(3):
-                Rb[6, r, c] = Rb[5, r, c]
-        for j in range(m):
-            b = cap_body[j]
-            for r in range(3):
-                A[j, r] = (
-                    Rb[b, r, 0] * cap_a[j, 0]
-                    + Rb[b, r, 1] * cap_a[j, 1]
-                    + Rb[b, r, 2] * cap_a[j, 2]
-                    + pb[b, r]
-                )
-                B[j, r] = (
-                    Rb[b, r, 0] * cap_b[j, 0]
-                    + Rb[b, r, 1] * cap_b[j, 1]
-                    + Rb[b, r, 2] * cap_b[j, 2]
-                    + pb[b, r]
-                )
-        d = np.inf
-        for k in range(cc.shape[0]):
-            i, j = cc[k, 0], cc[k, 1]
-            dist = _seg_dist(
-                A[i, 0], A[i, 1], A[i, 2], B[i, 0], B[i, 1], B[i, 2],
-                A[j, 0], A[j, 1], A[j, 2], B[j, 0], B[j, 1], B[j, 2],
-            )  # fmt: skip
-            d = min(d, dist - cap_r[i] - cap_r[j])
-        for k in range(cb.shape[0]):
-            i, x = cb[k, 0], cb[k, 1]
-            ux, uy, uz = B[i, 0] - A[i, 0], B[i, 1] - A[i, 1], B[i, 2] - A[i, 2]
-            half = 0.5 * math.sqrt(ux * ux + uy * uy + uz * uz)
-            d1 = _box_dist(
-                A[i, 0] + 0.5 * ux, A[i, 1] + 0.5 * uy, A[i, 2] + 0.5 * uz,
+                R[r, c] = Rn[r, c]
+                Rb[i, r, c] = Rn[r, c]
+    for r in range(3):
+        pb[6, r] = pb[5, r]
+        for c in range(3):
+            Rb[6, r, c] = Rb[5, r, c]
+    for j in range(m):
+        b = cap_body[j]
+        for r in range(3):
+            A[j, r] = (
+                Rb[b, r, 0] * cap_a[j, 0]
+                + Rb[b, r, 1] * cap_a[j, 1]
+                + Rb[b, r, 2] * cap_a[j, 2]
+                + pb[b, r]
+            )
+            B[j, r] = (
+                Rb[b, r, 0] * cap_b[j, 0]
+                + Rb[b, r, 1] * cap_b[j, 1]
+                + Rb[b, r, 2] * cap_b[j, 2]
+                + pb[b, r]
+            )
+    d_self = np.inf  # pairs of moving covers
+    d_fixed = np.inf  # a moving cover and a fixed box
+    for k in range(cc.shape[0]):
+        i, j = cc[k, 0], cc[k, 1]
+        dist = _seg_dist(
+            A[i, 0], A[i, 1], A[i, 2], B[i, 0], B[i, 1], B[i, 2],
+            A[j, 0], A[j, 1], A[j, 2], B[j, 0], B[j, 1], B[j, 2],
+        )  # fmt: skip
+        d_self = min(d_self, dist - cap_r[i] - cap_r[j])
+    for k in range(cb.shape[0]):
+        i, x = cb[k, 0], cb[k, 1]
+        ux, uy, uz = B[i, 0] - A[i, 0], B[i, 1] - A[i, 1], B[i, 2] - A[i, 2]
+        half = 0.5 * math.sqrt(ux * ux + uy * uy + uz * uz)
+        d1 = _box_dist(
+            A[i, 0] + 0.5 * ux, A[i, 1] + 0.5 * uy, A[i, 2] + 0.5 * uz,
+            box_R[x], box_p[x], box_h[x],
+        )  # fmt: skip
+        d1 -= half + cap_r[i]
+        if d1 > 0.0:
+            d_fixed = min(d_fixed, d1)
+            continue
+        kk = cap_k[i]
+        rad = math.hypot(cap_r[i], half / kk)
+        for u in range(kk + 1):
+            w = u / kk
+            dist = _box_dist(
+                A[i, 0] + w * ux, A[i, 1] + w * uy, A[i, 2] + w * uz,
                 box_R[x], box_p[x], box_h[x],
             )  # fmt: skip
-            d1 -= half + cap_r[i]
-            if d1 > 0.0:
-                d = min(d, d1)
-                continue
-            kk = cap_k[i]
-            rad = math.hypot(cap_r[i], half / kk)
-            for u in range(kk + 1):
-                w = u / kk
-                dist = _box_dist(
-                    A[i, 0] + w * ux, A[i, 1] + w * uy, A[i, 2] + w * uz,
-                    box_R[x], box_p[x], box_h[x],
-                )  # fmt: skip
-                d = min(d, dist - rad)
-        out[n] = d
+            d_fixed = min(d_fixed, dist - rad)
+    return d_self, d_fixed
+
+
+def _work(m: int) -> tuple:
+    """Scratch arrays for ``_bound_one`` with m capsules."""
+    return (
+        np.empty((7, 3, 3)),
+        np.empty((7, 3)),
+        np.empty((m, 3)),
+        np.empty((m, 3)),
+        np.empty((3, 3)),
+        np.empty((3, 3)),
+        np.empty(3),
+    )
+
+
+@njit(cache=True)
+def _lower_bounds(
+    q, R_TB, p_TB, cap_a, cap_b, cap_r, cap_body, cap_k, cc, cb, box_R, box_p, box_h, work, out
+):
+    for n in range(q.shape[0]):
+        d_self, d_fixed = _bound_one(
+            q[n], R_TB, p_TB, cap_a, cap_b, cap_r, cap_body, cap_k, cc, cb, box_R, box_p, box_h,
+            work,
+        )  # fmt: skip
+        out[n] = min(d_self, d_fixed)
+
+
+@njit(cache=True)
+def _suspects_along(
+    q, R_TB, p_TB, cap_a, cap_b, cap_r, cap_body, cap_k, cc, cb, box_R, box_p, box_h, work,
+    reach, suspect,
+):  # fmt: skip
+    """Conservative advancement along a sequence of configurations. After sample n, with
+    clearances d_self (moving pairs) and d_fixed (against the fixed boxes) both positive, no
+    point of the covers has moved by more than D = sum_j |q_m,j - q_n,j| reach_j at a later
+    sample m; it is clear too if D < d_fixed and 2 D < d_self (both covers of a moving pair may
+    have moved), and its bounds are not computed."""
+    n = 0
+    total = q.shape[0]
+    while n < total:
+        d_self, d_fixed = _bound_one(
+            q[n], R_TB, p_TB, cap_a, cap_b, cap_r, cap_body, cap_k, cc, cb, box_R, box_p, box_h,
+            work,
+        )  # fmt: skip
+        if not (d_self > 0.0 and d_fixed > 0.0):
+            suspect[n] = True
+            n += 1
+            continue
+        m = n + 1
+        while m < total:
+            moved = 0.0
+            for j in range(6):
+                moved += abs(q[m, j] - q[n, j]) * reach[j]
+            if moved >= d_fixed or 2.0 * moved >= d_self:
+                break
+            m += 1
+        n = m

@@ -71,10 +71,10 @@ class RacketIk:
         candidates = inverse_within_limits(
             X_B6.rotation().matrix(), X_B6.translation(), self.q_lower, self.q_upper
         )
-        if not candidates:
+        if len(candidates) == 0:
             return None
-        d = [np.linalg.norm((c - q_ref) * self._branch_weights) for c in candidates]
-        return candidates[int(np.argmin(d))]
+        d = np.linalg.norm((candidates - q_ref) * self._branch_weights, axis=1)
+        return candidates[int(np.argmin(d))].copy()
 
     def solve(
         self, X_TR: RigidTransform, q_guess: np.ndarray | None = None, polish: bool = True

@@ -46,7 +46,12 @@ from pydrake.solvers import Binding, LinearConstraint, MathematicalProgramResult
 from pydrake.trajectories import BsplineTrajectory
 
 from ttdrake.kinematics.robot import NUM_JOINTS, Q_MAX, Q_MIN, QD_MAX, QDD_MAX
-from ttdrake.kinematics.trajectory import JerkSpline, JointState, TrajectoryError
+from ttdrake.kinematics.trajectory import (
+    JerkSpline,
+    JointState,
+    TrajectoryError,
+    TrajectoryTooLong,
+)
 
 _ORDER = 4  # cubic B-spline: piecewise constant jerk, exactly a JerkSpline
 _T_MIN, _T_MAX = 1e-3, 10.0  # s, duration bounds of a free-duration segment
@@ -189,15 +194,24 @@ class KtoBackend:
         return self._solve(kto, "to rest" if q_end is None else "to the ready pose")
 
     def to_state(
-        self, start: JointState, target: JointState, minimum_duration: float = 0.0
+        self,
+        start: JointState,
+        target: JointState,
+        minimum_duration: float = 0.0,
+        max_duration: float | None = None,
     ) -> JerkSpline:
         """Segment from start to target lasting exactly ``minimum_duration`` (s) when it is
-        positive (the hit must be at the hit time), else the shortest one, ending at rest."""
+        positive (the hit must be at the hit time), else the shortest one, ending at rest.
+        Raises ``TrajectoryTooLong`` if the segment lasts more than ``max_duration`` (s)."""
         if minimum_duration > 0.0:
-            return self._fixed(start, target, float(minimum_duration))
-        if np.any(np.asarray(target.qd) != 0.0) or np.any(np.asarray(target.qdd) != 0.0):
-            raise ValueError("a free-duration KTO segment ends at rest")
-        return self._free(start, np.asarray(target.q, float))
+            spline = self._fixed(start, target, float(minimum_duration))
+        else:
+            if np.any(np.asarray(target.qd) != 0.0) or np.any(np.asarray(target.qdd) != 0.0):
+                raise ValueError("a free-duration KTO segment ends at rest")
+            spline = self._free(start, np.asarray(target.q, float))
+        if max_duration is not None and spline.duration > max_duration:
+            raise TrajectoryTooLong(spline.duration, max_duration)
+        return spline
 
     def to_rest(self, start: JointState) -> JerkSpline:
         """Shortest segment that brings every joint to rest (end position free)."""

@@ -17,6 +17,12 @@ One ``plan`` call:
    SceneGraph's verdict on every sample, queried only where the conservative capsule bound of
    ``ttdrake.kinematics.collision`` cannot prove the sample clear.
 
+Where the paper's blade roll (its gamma rule) fails any step, steps 1-4 are repeated with the
+blade rolled about its face normal by each of ``PlannerConfig.roll_offsets_deg`` in turn, and the
+first stroke that passes is taken (``StrokePlan.roll``). The roll moves the flange on a circle
+about the blade centre, so the wrist, the arm's configuration and the time the hit needs change,
+while the normal, the contact point and the racket velocity, and so the ball's bounce, do not.
+
 A stroke that fails any step is rejected with a reason and no trajectory: the caller keeps the
 previous (checked) trajectory or holds the arm. Re-planning with a refined hit prediction is the
 same call with the arm's current commanded state as the start.
@@ -44,10 +50,12 @@ from ttdrake.kinematics.robot import (
     build_robot_model,
 )
 from ttdrake.kinematics.trajectory import (
+    JerkSpline,
     JointState,
     JointTrajectory,
     RuckigBackend,
     TrajectoryError,
+    TrajectoryTooLong,
 )
 from ttdrake.physics.racket import ALPHA_RANGE, BETA_RANGE, SPEED_RANGE, racket_state_at_hit
 from ttdrake.physics.table import BALL_RADIUS
@@ -86,12 +94,20 @@ class RacketTarget:
     V_TR: np.ndarray  # (6,): rad/s then m/s, in T
 
 
-def racket_target(request: StrokeRequest) -> RacketTarget:
-    """Racket pose and spatial velocity at the hit for a request (the paper's action + gamma)."""
+def racket_target(request: StrokeRequest, roll: float = 0.0) -> RacketTarget:
+    """Racket pose and spatial velocity at the hit for a request (the paper's action + gamma).
+
+    ``roll`` (rad) turns the blade about its face normal on top of the paper's gamma rule. The
+    normal, the blade centre and the racket velocity stay the same, and so does the bounce
+    (``ttdrake.physics.racket``: the contact models act along the normal only).
+    """
     p_TR, R_TR, v_TR = racket_state_at_hit(
         request.p_TBall, request.v_TBall, request.action, BALL_RADIUS
     )
-    X_TR = RigidTransform(RotationMatrix(R_TR), p_TR)
+    R = RotationMatrix(R_TR)
+    if roll != 0.0:
+        R = R.multiply(RotationMatrix.MakeXRotation(roll))
+    X_TR = RigidTransform(R, p_TR)
     return RacketTarget(X_TR, np.concatenate([np.zeros(3), v_TR]))
 
 
@@ -116,6 +132,25 @@ class PlannerConfig:
     # (``ttdrake.kinematics.kto.KtoBackend``, Drake's KinematicTrajectoryOptimization);
     # benchmarks/trajectory_backends.py compares them.
     trajectory_backend: str = "ruckig"
+    # deg, blade rolls about the face normal tried, in this order, after the paper's gamma
+    # rule (roll 0) fails: the first one whose stroke passes every check is taken. A roll moves
+    # the flange on a circle about the blade centre and so the wrist, the arm's configuration
+    # and the time the hit needs, but not the ball's bounce (the normal, the contact point and
+    # the racket velocity are unchanged). Only the blade-edge margin changes, by at most
+    # BLADE_HALF_LENGTH - BLADE_HALF_WIDTH = 5 mm. () keeps the paper's roll only.
+    roll_offsets_deg: tuple[float, ...] = (15.0, -15.0, 30.0, -30.0, 45.0, -45.0, 60.0, -60.0)
+
+    def __post_init__(self):
+        if not 0.0 < self.time_scale <= 1.0:
+            raise ValueError(f"time_scale {self.time_scale} outside (0, 1]")
+        if self.control_period <= 0.0:
+            raise ValueError(f"control_period {self.control_period} s must be positive")
+        rolls = np.asarray(self.roll_offsets_deg, dtype=float)
+        if not np.all(np.isfinite(rolls)) or np.any(np.abs(rolls) > 180.0) or np.any(rolls == 0):
+            raise ValueError(
+                f"roll_offsets_deg {self.roll_offsets_deg}: each must be finite, nonzero "
+                "(roll 0 is always tried first) and within [-180, 180] deg"
+            )
 
 
 @dataclass
@@ -131,6 +166,7 @@ class StrokePlan:
     qd_hit: np.ndarray | None = None  # rad/s
     t_hit: float = float("nan")  # s, hit time on the (scaled) trajectory clock
     timings_ms: dict[str, float] = field(default_factory=dict)
+    roll: float = 0.0  # rad, the blade roll about the normal added to the paper's gamma
 
 
 class StrokePlanner:
@@ -174,12 +210,52 @@ class StrokePlanner:
         if lead <= 0.0:
             return reject(f"hit time already passed ({request.t_hit - t_now:.3f} s)")
 
-        target = racket_target(request)
-        ik = self.ik.solve(target.X_TR, start.q if q_guess is None else q_guess, cfg.ik_polish)
-        timings["ik"] = 1e3 * (time.perf_counter() - t0)
-        if not ik.success:
-            return reject(f"unreachable: {ik.reason}", target=target)
-        q_hit = ik.q
+        rolls = [0.0] + [float(np.deg2rad(r)) for r in cfg.roll_offsets_deg]
+        first: StrokePlan | None = None
+        for roll in rolls:
+            plan = self._plan_with_roll(request, roll, start, t_now, q_guess, lead, timings)
+            if plan.feasible:
+                timings["total"] = 1e3 * (time.perf_counter() - t0)
+                return plan
+            first = plan if first is None else first
+        if len(rolls) > 1:
+            tried = ", ".join(f"{np.rad2deg(r):.0f}" for r in rolls[1:])
+            first.reason += f" (and at every other blade roll tried: {tried} deg)"
+        timings["total"] = 1e3 * (time.perf_counter() - t0)
+        return first
+
+    def _plan_with_roll(
+        self,
+        request: StrokeRequest,
+        roll: float,
+        start: JointState,
+        t_now: float,
+        q_guess: np.ndarray | None,
+        lead: float,
+        timings: dict[str, float],
+    ) -> StrokePlan:
+        """``plan`` for one blade roll about the normal (rad); accumulates ``timings`` (ms)."""
+        cfg = self.config
+
+        def reject(reason: str, **kw) -> StrokePlan:
+            return StrokePlan(False, reason, request, timings_ms=timings, roll=roll, **kw)
+
+        t0 = time.perf_counter()
+        target = racket_target(request, roll)
+        q_ref = start.q if q_guess is None else q_guess
+        if roll == 0.0 or cfg.ik_polish:
+            ik = self.ik.solve(target.X_TR, q_ref, cfg.ik_polish)
+            q_hit, why = ik.q, "" if ik.success else ik.reason
+        else:
+            # Rolled blades: the closed form only (unless ``ik_polish``). It is complete (every
+            # branch, every turn of A4 and A6), so Drake's solver would only spend its iteration
+            # limit proving that there is no solution.
+            q_hit = self.ik.closed_form(target.X_TR, q_ref)
+            why = "" if q_hit is not None else "no closed-form solution inside the limits"
+        t_ik = time.perf_counter()
+        timings["ik"] = timings.get("ik", 0.0) + 1e3 * (t_ik - t0)
+        if why:
+            return reject(f"unreachable: {why}", target=target)
         n_T = target.X_TR.rotation().matrix()[:, 0]
         qd_hit, spin = hit_joint_velocity_with_normal_spin(
             self.model, q_hit, target.V_TR, n_T, cfg.max_normal_spin
@@ -194,21 +270,31 @@ class StrokePlanner:
 
         try:
             segments = [
-                self.backend.to_state(start, JointState(q_hit, qd_hit), minimum_duration=lead)
+                self.backend.to_state(
+                    start,
+                    JointState(q_hit, qd_hit),
+                    minimum_duration=lead,
+                    max_duration=lead + cfg.timing_tolerance,
+                )
             ]
-        except TrajectoryError as err:
-            return reject(f"no trajectory to the hit: {err}", target=target, q_hit=q_hit)
-        needed = segments[0].duration
-        if needed > lead + cfg.timing_tolerance:
+        except TrajectoryTooLong as err:
             return reject(
-                f"too late: the hit needs {needed:.3f} s, {lead:.3f} s left",
+                f"too late: the hit needs {err.duration:.3f} s, {lead:.3f} s left",
                 target=target,
                 q_hit=q_hit,
                 qd_hit=qd_hit,
             )
+        except TrajectoryError as err:
+            return reject(f"no trajectory to the hit: {err}", target=target, q_hit=q_hit)
+        # Early outs on each segment's exact position extrema (cheaper than building the rest);
+        # the sampled check below stays the authority.
+        if why := _outside_limits(segments[0], "on the way to the hit"):
+            return reject(why, target=target, q_hit=q_hit, qd_hit=qd_hit)
         try:
             if cfg.follow_through:
                 segments.append(self.backend.to_rest(JointState(q_hit, qd_hit)))
+                if why := _outside_limits(segments[-1], "in the follow-through"):
+                    return reject(why, target=target, q_hit=q_hit, qd_hit=qd_hit)
                 q_rest = segments[-1].end.q
                 if cfg.return_to_ready:
                     segments.append(
@@ -217,14 +303,13 @@ class StrokePlanner:
         except TrajectoryError as err:
             return reject(f"no follow-through: {err}", target=target, q_hit=q_hit)
         trajectory = JointTrajectory(t_now, segments, cfg.time_scale)
-        timings["trajectory"] = 1e3 * (time.perf_counter() - t0) - timings["ik"]
+        t_traj = time.perf_counter()
+        timings["trajectory"] = timings.get("trajectory", 0.0) + 1e3 * (t_traj - t_ik)
 
-        t_check = time.perf_counter()
         problem = self.check(trajectory)
-        timings["checks"] = 1e3 * (time.perf_counter() - t_check)
+        timings["checks"] = timings.get("checks", 0.0) + 1e3 * (time.perf_counter() - t_traj)
         if problem:
             return reject(problem, target=target, q_hit=q_hit, qd_hit=qd_hit)
-        timings["total"] = 1e3 * (time.perf_counter() - t0)
         return StrokePlan(
             True,
             "",
@@ -235,6 +320,7 @@ class StrokePlanner:
             qd_hit,
             trajectory.segment_end_time(0),
             timings,
+            roll,
         )
 
     def check(self, trajectory: JointTrajectory) -> str:
@@ -266,11 +352,22 @@ class StrokePlanner:
     def _check_collisions(self, times: np.ndarray, q: np.ndarray) -> str:
         """Collision check of every command sample: SceneGraph's verdict, asked only where the
         conservative bound of ``CollisionScreen`` cannot prove the sample clear."""
-        for k in self.screen.suspects(q):
+        for k in self.screen.suspects_along(q):
             if self.model.has_collisions(q[k]):
                 names = self.model.colliding_pairs(q[k]) or ["(touching)"]
                 return f"collision {names} at t = {times[k]:.3f} s"
         return ""
+
+
+def _outside_limits(segment: JerkSpline, where: str) -> str:
+    """Empty if the segment stays inside the position limits everywhere, else why."""
+    lo, hi = segment.position_extrema()
+    bad = (lo < Q_MIN - 1e-9) | (hi > Q_MAX + 1e-9)
+    if not np.any(bad):
+        return ""
+    j = int(np.argmax(bad))
+    value = lo[j] if lo[j] < Q_MIN[j] - 1e-9 else hi[j]
+    return f"position limit of A{j + 1} exceeded {where} (it reaches {np.rad2deg(value):.1f} deg)"
 
 
 def _make_backend(name: str) -> RuckigBackend | KtoBackend:

@@ -21,9 +21,11 @@ Cartesian space, is unchanged.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 from ruckig import ControlInterface, InputParameter, Result, Ruckig, Synchronization, Trajectory
 
 from ttdrake.kinematics.robot import NUM_JOINTS, QD_MAX, QDD_MAX, QDDD_MAX
@@ -67,6 +69,13 @@ class JerkSpline:
         """Length (s)."""
         return float(self.knots[-1])
 
+    def position_extrema(self) -> tuple[np.ndarray, np.ndarray]:
+        """(q_min, q_max) of each joint over the whole segment, exact (rad): the ends of every
+        cubic piece and the roots of its velocity v + a tau + j tau^2 / 2 inside the piece."""
+        lo, hi = np.empty(self.p.shape[1]), np.empty(self.p.shape[1])
+        _extrema(self.knots, self.p, self.v, self.a, self.j, self.end.q, lo, hi)
+        return lo, hi
+
     def evaluate(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(q, qd, qdd) at times tau (s from the start, any order), each (len(tau), 6)."""
         tau = np.clip(np.asarray(tau, float), 0.0, self.duration)
@@ -79,18 +88,21 @@ def _dof_phases(profile) -> tuple[list[float], list[tuple]]:
     """Phase start times and (p, v, a, j) at each phase start of one DOF's Ruckig profile."""
     starts, coeffs = [], []
     t = 0.0
+    # Each attribute read of a Ruckig profile copies its list: read every list once.
     brake = profile.brake
     if brake.duration > 0.0:
+        bt, bp, bv, ba, bj = brake.t, brake.p, brake.v, brake.a, brake.j
         for i in range(2):
-            if brake.t[i] > 0.0:
+            if bt[i] > 0.0:
                 starts.append(t)
-                coeffs.append((brake.p[i], brake.v[i], brake.a[i], brake.j[i]))
-                t += brake.t[i]
+                coeffs.append((bp[i], bv[i], ba[i], bj[i]))
+                t += bt[i]
+    pt, pp, pv, pa, pj = profile.t, profile.p, profile.v, profile.a, profile.j
     for i in range(7):
-        if profile.t[i] > 0.0:
+        if pt[i] > 0.0:
             starts.append(t)
-            coeffs.append((profile.p[i], profile.v[i], profile.a[i], profile.j[i]))
-            t += profile.t[i]
+            coeffs.append((pp[i], pv[i], pa[i], pj[i]))
+            t += pt[i]
     return starts, coeffs
 
 
@@ -104,6 +116,8 @@ def spline_from_ruckig(traj: Trajectory) -> JerkSpline:
     profiles = traj.profiles
     if len(profiles) != 1:
         raise TrajectoryError("Ruckig trajectory with intermediate waypoints is not supported")
+    # The phases are gathered with plain Python (a handful per joint, where numpy's per-call
+    # cost would dominate); the cubics are evaluated for every joint and interval at once.
     per_dof = []
     all_knots = [0.0, duration]
     for prof in profiles[0]:
@@ -114,33 +128,35 @@ def spline_from_ruckig(traj: Trajectory) -> JerkSpline:
             # Without time synchronisation a joint may finish before the others: from then on
             # it keeps its final state (Ruckig's own continuation: constant acceleration, here
             # zero at every target this planner sets).
-            t_end = float(np.sum(prof.t)) + float(prof.brake.duration)
+            t_end = float(sum(prof.t)) + float(prof.brake.duration)
             if t_end < duration - _KNOT_MERGE:
                 coeffs.append((*_advance(*coeffs[-1], t_end - starts[-1]), 0.0))
                 starts.append(t_end)
-        per_dof.append((np.asarray(starts), np.asarray(coeffs, float).reshape(-1, 4)))
+        per_dof.append((starts, coeffs))
         all_knots.extend(starts)
-    knots = np.unique(np.clip(np.asarray(all_knots), 0.0, duration))
-    keep = np.concatenate([[True], np.diff(knots) > _KNOT_MERGE])
-    knots = knots[keep]
+    raw = sorted({min(max(t, 0.0), duration) for t in all_knots})
+    knots = [raw[0]] + [b for a, b in zip(raw[:-1], raw[1:], strict=True) if b - a > _KNOT_MERGE]
     knots[-1] = duration
     if len(knots) < 2:  # zero-length trajectory: one empty interval at the end state
-        knots = np.array([0.0, 0.0])
+        knots = [0.0, 0.0]
+    knots = np.asarray(knots)
     left = knots[:-1]
     n = len(per_dof)
-    P, V, A, J = (np.zeros((len(left), n)) for _ in range(4))
-    end_q, end_v, end_a = np.zeros(n), np.zeros(n), np.zeros(n)
+    # One padded table of every joint's phases (a joint that holds still: one phase at its
+    # final position), then every (joint, interval) pair in one compiled loop.
+    width = max(max(len(st) for st, _ in per_dof), 1)
+    S = np.full((n, width), np.inf)
+    C = np.zeros((n, width, 4))
     for dof, (starts, c) in enumerate(per_dof):
-        if len(starts) == 0:  # the joint holds still
-            p_end = float(prof_position(profiles[0][dof]))
-            P[:, dof] = p_end
-            end_q[dof] = p_end
-            continue
-        k = np.clip(np.searchsorted(starts, left + 0.5 * _KNOT_MERGE, side="right") - 1, 0, None)
-        d = left - starts[k]
-        P[:, dof], V[:, dof], A[:, dof] = _advance(c[k, 0], c[k, 1], c[k, 2], c[k, 3], d)
-        J[:, dof] = c[k, 3]
-        end_q[dof], end_v[dof], end_a[dof] = _advance(*c[-1], duration - starts[-1])
+        if starts:
+            S[dof, : len(starts)] = starts
+            C[dof, : len(starts)] = c
+        else:
+            S[dof, 0] = 0.0
+            C[dof, 0, 0] = float(prof_position(profiles[0][dof]))
+    P, V, A, J = (np.empty((len(left), n)) for _ in range(4))
+    end_q, end_v, end_a = np.empty(n), np.empty(n), np.empty(n)
+    _evaluate_table(S, C, left, duration, 0.5 * _KNOT_MERGE, P, V, A, J, end_q, end_v, end_a)
     spline = JerkSpline(knots, P, V, A, J, JointState(end_q, end_v, end_a))
     _check_continuity(spline, traj)
     return spline
@@ -153,17 +169,17 @@ def prof_position(profile) -> float:
 
 def _check_continuity(spline: JerkSpline, traj: Trajectory) -> None:
     """The cubic pieces must meet at every knot and end where Ruckig ends."""
-    dt = np.diff(spline.knots)[:, None]
-    q_end = spline.p + dt * (spline.v + dt * (spline.a / 2.0 + dt * spline.j / 6.0))
-    v_end = spline.v + dt * (spline.a + dt * spline.j / 2.0)
-    nxt_q = np.vstack([spline.p[1:], spline.end.q[None]])
-    nxt_v = np.vstack([spline.v[1:], spline.end.qd[None]])
     q_r, v_r, _ = traj.at_time(spline.duration)
-    err = max(
-        float(np.max(np.abs(q_end - nxt_q), initial=0.0)),
-        float(np.max(np.abs(v_end - nxt_v), initial=0.0)),
-        float(np.max(np.abs(spline.end.q - np.asarray(q_r)))),
-        float(np.max(np.abs(spline.end.qd - np.asarray(v_r)))),
+    err = _knot_mismatch(
+        spline.knots,
+        spline.p,
+        spline.v,
+        spline.a,
+        spline.j,
+        spline.end.q,
+        spline.end.qd,
+        np.asarray(q_r, float),
+        np.asarray(v_r, float),
     )
     if err > _CONTINUITY_TOL:
         raise TrajectoryError(f"Ruckig profile conversion mismatch {err:.2e}")
@@ -241,8 +257,94 @@ class JointTrajectory:
         return self.sample_many(times)[0]
 
 
+# ---- compiled kernels (numba): the per-stroke work on a few dozen pieces, where numpy's
+# per-call overhead would dominate -------------------------------------------------------------
+
+
+@njit(cache=True)
+def _evaluate_table(S, C, left, duration, eps, P, V, A, J, end_q, end_v, end_a):
+    """Fill P, V, A, J (len(left), n) and the end state from each joint's phase table: phase
+    starts S (n, w; padded with inf) and their (p, v, a, j) C (n, w, 4)."""
+    n, w = S.shape
+    for dof in range(n):
+        k = 0
+        for i in range(left.shape[0]):
+            t = left[i]
+            while k + 1 < w and S[dof, k + 1] <= t + eps:
+                k += 1
+            d = t - S[dof, k]
+            p, v, a, j = C[dof, k, 0], C[dof, k, 1], C[dof, k, 2], C[dof, k, 3]
+            P[i, dof] = p + d * (v + d * (a / 2.0 + d * j / 6.0))
+            V[i, dof] = v + d * (a + d * j / 2.0)
+            A[i, dof] = a + d * j
+            J[i, dof] = j
+        last = 0
+        while last + 1 < w and S[dof, last + 1] < np.inf:
+            last += 1
+        d = duration - S[dof, last]
+        p, v, a, j = C[dof, last, 0], C[dof, last, 1], C[dof, last, 2], C[dof, last, 3]
+        end_q[dof] = p + d * (v + d * (a / 2.0 + d * j / 6.0))
+        end_v[dof] = v + d * (a + d * j / 2.0)
+        end_a[dof] = a + d * j
+
+
+@njit(cache=True)
+def _knot_mismatch(knots, P, V, A, J, q_end, v_end, q_ref, v_ref) -> float:
+    """Largest gap in position or velocity where consecutive pieces meet, at the end state,
+    and between the end state and the reference (q_ref, v_ref)."""
+    err = 0.0
+    K, n = P.shape
+    for k in range(K):
+        d = knots[k + 1] - knots[k]
+        for dof in range(n):
+            p, v, a, j = P[k, dof], V[k, dof], A[k, dof], J[k, dof]
+            q1 = p + d * (v + d * (a / 2.0 + d * j / 6.0))
+            v1 = v + d * (a + d * j / 2.0)
+            qn = P[k + 1, dof] if k + 1 < K else q_end[dof]
+            vn = V[k + 1, dof] if k + 1 < K else v_end[dof]
+            err = max(err, abs(q1 - qn), abs(v1 - vn))
+    for dof in range(n):
+        err = max(err, abs(q_end[dof] - q_ref[dof]), abs(v_end[dof] - v_ref[dof]))
+    return err
+
+
+@njit(cache=True)
+def _extrema(knots, P, V, A, J, q_end, lo, hi):
+    """Exact position range of each joint: piece ends and the velocity roots inside pieces."""
+    K, n = P.shape
+    for dof in range(n):
+        lo[dof] = q_end[dof]
+        hi[dof] = q_end[dof]
+        for k in range(K):
+            d = knots[k + 1] - knots[k]
+            p, v, a, j = P[k, dof], V[k, dof], A[k, dof], J[k, dof]
+            roots = np.array([0.0, d, -1.0, -1.0])
+            if j != 0.0:
+                disc = a * a - 2.0 * j * v
+                if disc >= 0.0:
+                    r = math.sqrt(disc)
+                    roots[2] = (-a + r) / j
+                    roots[3] = (-a - r) / j
+            elif a != 0.0:
+                roots[2] = -v / a
+            for tau in roots:
+                if 0.0 <= tau <= d:
+                    q = p + tau * (v + tau * (a / 2.0 + tau * j / 6.0))
+                    lo[dof] = min(lo[dof], q)
+                    hi[dof] = max(hi[dof], q)
+
+
 class TrajectoryError(RuntimeError):
     """Ruckig could not produce a segment (bad input or limits it cannot satisfy)."""
+
+
+class TrajectoryTooLong(TrajectoryError):
+    """The shortest segment within the limits is longer than allowed (``duration``, s)."""
+
+    def __init__(self, duration: float, max_duration: float):
+        super().__init__(f"needs {duration:.3f} s, {max_duration:.3f} s allowed")
+        self.duration = duration
+        self.max_duration = max_duration
 
 
 class RuckigBackend:
@@ -274,28 +376,35 @@ class RuckigBackend:
         inp.max_jerk = self.qddd_max
         return inp
 
-    @staticmethod
-    def _calculate(inp: InputParameter) -> JerkSpline:
+    def _calculate(self, inp: InputParameter, max_duration: float | None = None) -> JerkSpline:
         otg = Ruckig(NUM_JOINTS)
         traj = Trajectory(NUM_JOINTS)
         result = otg.calculate(inp, traj)
         if result not in (Result.Working, Result.Finished):
             raise TrajectoryError(f"Ruckig: {result.name}")
+        # Before the (costlier) copy into numpy: a planner rejects such a segment anyway.
+        if max_duration is not None and traj.duration > max_duration:
+            raise TrajectoryTooLong(float(traj.duration), max_duration)
         spline = spline_from_ruckig(traj)
         del otg, traj, inp
         return spline
 
     def to_state(
-        self, start: JointState, target: JointState, minimum_duration: float = 0.0
+        self,
+        start: JointState,
+        target: JointState,
+        minimum_duration: float = 0.0,
+        max_duration: float | None = None,
     ) -> JerkSpline:
-        """Time-optimal (or ``minimum_duration``-long, s) segment from start to target."""
+        """Time-optimal (or ``minimum_duration``-long, s) segment from start to target; raises
+        ``TrajectoryTooLong`` if it needs more than ``max_duration`` (s)."""
         inp = self._input(start)
         inp.target_position = np.asarray(target.q, float)
         inp.target_velocity = np.asarray(target.qd, float)
         inp.target_acceleration = np.asarray(target.qdd, float)
         if minimum_duration > 0.0:
             inp.minimum_duration = float(minimum_duration)
-        return self._calculate(inp)
+        return self._calculate(inp, max_duration)
 
     def to_rest(self, start: JointState) -> JerkSpline:
         """Bring every joint to rest as fast as its own limits allow (velocity interface, not
