@@ -13,34 +13,44 @@ Frames (monogram notation):
   ``RACKET_PITCH`` = 25 deg about y_6: R_6R = Ry(25 deg), p_6R = R_6R (0.03, 0, 0.15) m, so
   the face normal is the flange normal turned 25 deg towards -z_6.
 
-Base pose (choose, FACTS.md leaves it open): the robot stands on a 0.11 m plinth, centred
+Base pose (choose, FACTS.md leaves it open): the robot stands on a 0.21 m plinth, centred
 behind the robot's end line and facing the opponent (x_B = x_T), its A1 axis 0.78 m behind the
 end line (0.58 m behind the hitting plane x_T = -0.20 m, ``HIT_PLANE_X``), its base plate
-0.65 m below the table surface. The arm works "forearm up": the upper arm about horizontal, the
+0.55 m below the table surface. The arm works "forearm up": the upper arm about horizontal, the
 forearm about vertical, the racket above the wrist on its L-bracket. Why: the A2 acceleration
 limit (6.9 rad/s^2, FACTS.md) is the bottleneck. With the forearm vertical, the racket's speed
 along x_T comes from A3 (and A1 for balls off the middle), whose limits are 4.5 times higher;
 A2 mainly sets the height. The earlier base (A1 0.75 m behind, plate 0.30 m below the surface,
 elbow up, forearm pointing down) made A2 carry the stroke: a 2 m/s stroke needed up to 4 rad/s
-on A2, more than a second of acceleration with its wind-up. Chosen by a scan of base positions
-(x_T -0.65 .. -0.85, z_T -0.65 .. -0.10) and both elbow branches, with the full planner on
-hitting states of every scenario (``ttdrake.scenarios``); benchmarks/planning.py reports the
-feasible fractions.
+on A2, more than a second of acceleration with its wind-up.
+
+How it was chosen: ``benchmarks/base_pose_scan.py`` plans the scenarios' hitting states (100
+per scenario, seed 7, not the planning benchmark's seed 0) with the full planner, including its
+search over blade rolls about the face normal (``PlannerConfig.roll_offsets_deg``), and scores a
+base position by the smallest feasible fraction over the scenarios plus a tenth of the mean.
+With the previous ready pose kept (benchmarks/results/base_pose_scan_fixed_ready.json, x_T
+-0.72 .. -0.84 m, z_T -0.70 .. -0.45 m), raising the base from 0.70 to 0.55 m below the surface
+lifted the recorded rallies (their high balls, up to z_T 0.59 m and 0.6 m to the side, were out
+of reach or too late) from 0.80-0.83 to 0.90-0.94; at 0.50 and 0.45 m below, the serves' low
+balls suffered (0.81-0.95 and 0.66-0.82). With the ready pose tuned for each base by a
+coordinate search (steps of 6, 3 and 1.5 deg per joint; benchmarks/results/base_pose_scan.json,
+x_T -0.75 .. -0.81 m, z_T -0.60 and -0.55 m) the smallest fraction was 0.94-0.96; x_T -0.78 m,
+0.55 m below scored best (0.96; -0.81 m ties within 0.001).
+Earlier scans without the roll search (x_T -0.65 .. -0.85 m and z_T -0.65 .. -0.10 m with
+both elbow branches and an unpitched racket; x_T -0.72 .. -0.84 m and z_T -0.76 .. -0.60 m with
+the pitched one) never lifted the smallest fraction above 0.81.
 
 Racket pitch (choose): with the face parallel to the flange, a face tilted down by the paper's
 beta < -24 deg needs A5 beyond its 120 deg limit with the forearm up, and the only branch left
 (elbow down) is too far to reach in time. A scan of the pitch (0, +-25, 32, 40 deg) with the
-ready pose re-tuned for each (benchmarks/planning.py's hitting states, uniform actions) gave
-the smallest feasible fraction over the scenarios 0.745 at 0 deg, 0.55 at -25, 0.775-0.795 at
-25, 0.785 at 32 and 0.765 at 40 deg; 25 deg with this base pose was the best compromise
-(scans of the base over x_T -0.72 .. -0.84 m and z_T -0.76 .. -0.60 m at 25 and 30 deg traded
-the serves against the recorded rallies without raising the minimum above 0.81).
+ready pose re-tuned for each (benchmarks/planning.py's hitting states, uniform actions, paper's
+roll only, the base 0.65 m below the surface) gave the smallest feasible fraction over the
+scenarios 0.745 at 0 deg, 0.55 at -25, 0.775-0.795 at 25, 0.785 at 32 and 0.765 at 40 deg.
 
-Ready pose (choose): forearm up, racket upright in front of the wrist; A1 at -9 deg (the arm
-turned a little towards +y_T, where the search found more of the scenarios' hits), A2 and A3 a
-little behind the typical hit so that they can build their hit speed, A5 at 54 deg for the
-pitched racket. Chosen by a coordinate search (steps of 6, 3 and 1.5 deg per joint) on the
-feasible fraction of the scenarios' hitting states (minimum over the scenarios plus the mean).
+Ready pose (choose): forearm up, racket upright in front of the wrist; A1 at +6 deg (the arm
+turned a little towards -y_T, where the recorded rallies' hardest balls come), A2 at 20 deg and
+A3 at -104 deg, a little behind the typical hit so that they can build their hit speed, A5 at
+54 deg for the pitched racket. Tuned with the base pose above.
 """
 
 from __future__ import annotations
@@ -75,16 +85,16 @@ QDD_MAX = np.array([21.7, 6.9, 31.4, 133.0, 136.0, 268.0])  # rad/s^2
 # from zero to its limit in 20 ms. Finite jerk keeps the 4 ms command stream smooth.
 QDDD_MAX = 50.0 * QDD_MAX  # rad/s^3
 
-# Base pose (see the module docstring): A1 axis 0.78 m behind the end line, base plate 0.65 m below
-# the table surface on a 0.11 m plinth, facing the opponent.
+# Base pose (see the module docstring): A1 axis 0.78 m behind the end line, base plate 0.55 m below
+# the table surface on a 0.21 m plinth, facing the opponent.
 BASE_X = -0.78  # m, x_T of the A1 axis
-BASE_Z = -0.65  # m, z_T of the base plate (the floor is at -TABLE_HEIGHT = -0.76 m)
+BASE_Z = -0.55  # m, z_T of the base plate (the floor is at -TABLE_HEIGHT = -0.76 m)
 X_TB = RigidTransform(RotationMatrix(), np.array([BASE_X, 0.0, BASE_Z]))
 PEDESTAL_SIZE = (0.40, 0.40)  # m, footprint of the pedestal box under the base (x_B, y_B)
 
 # Ready pose (choose, see the module docstring): forearm up, the racket upright above the wrist,
 # the face towards the opponent; every joint inside its limits, no contact.
-Q_READY = np.array([-0.157, 0.138, -1.82, 0.0, 0.944, 0.0])  # rad
+Q_READY = np.array([0.1048, 0.3474, -1.82, 0.0, 0.944, 0.0])  # rad
 
 # Racket frame on the flange, X_6R (the weld in racket.sdf, its bracket frame and racket_centre).
 RACKET_PITCH = np.deg2rad(25.0)  # rad, about y_6
