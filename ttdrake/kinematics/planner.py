@@ -286,8 +286,9 @@ class StrokePlanner:
             )
         except TrajectoryError as err:
             return reject(f"no trajectory to the hit: {err}", target=target, q_hit=q_hit)
-        # Early outs on each segment's exact position extrema (cheaper than building the rest);
-        # the sampled check below stays the authority.
+        # Each segment's exact position extrema, checked as soon as it exists (cheaper than
+        # building the rest). Stricter than the 4 ms samples below: the arm may not leave its
+        # range between two commands either.
         if why := _outside_limits(segments[0], "on the way to the hit"):
             return reject(why, target=target, q_hit=q_hit, qd_hit=qd_hit)
         try:
