@@ -199,7 +199,6 @@ def run(args: argparse.Namespace) -> dict:
         reasons[name] = why
         replan_reasons[name] = why_re
     paper_roll = StrokePlanner(planner.model, PlannerConfig(roll_offsets_deg=()))
-    paper_roll.q_ready = planner.q_ready
     feasible_paper_roll = {
         name: feasibility(paper_roll, s, s[1] - args.prediction_delay)[0]
         for name, s in states.items()

@@ -311,7 +311,7 @@ _AXIS = np.array([0, 1, 1, 2, 1, 2], dtype=np.int64)
 @njit(cache=True)
 def _bound_one(
     qn, R_TB, p_TB, cap_a, cap_b, cap_r, cap_body, cap_k, cc, cb, box_R, box_p, box_h, work
-) -> float:
+) -> tuple[float, float]:
     """The lower bounds for one configuration qn (6,): (over the pairs of moving covers, over
     the pairs of a moving cover and a fixed box); ``CollisionScreen.lower_bound`` is the
     smaller."""

@@ -260,6 +260,8 @@ class JointTrajectory:
 # ---- compiled kernels (numba): the per-stroke work on a few dozen pieces, where numpy's
 # per-call overhead would dominate -------------------------------------------------------------
 
+_advance_compiled = njit(cache=True)(_advance)  # the same constant-jerk step, for the kernels
+
 
 @njit(cache=True)
 def _evaluate_table(S, C, left, duration, eps, P, V, A, J, end_q, end_v, end_a):
@@ -272,20 +274,14 @@ def _evaluate_table(S, C, left, duration, eps, P, V, A, J, end_q, end_v, end_a):
             t = left[i]
             while k + 1 < w and S[dof, k + 1] <= t + eps:
                 k += 1
-            d = t - S[dof, k]
             p, v, a, j = C[dof, k, 0], C[dof, k, 1], C[dof, k, 2], C[dof, k, 3]
-            P[i, dof] = p + d * (v + d * (a / 2.0 + d * j / 6.0))
-            V[i, dof] = v + d * (a + d * j / 2.0)
-            A[i, dof] = a + d * j
+            P[i, dof], V[i, dof], A[i, dof] = _advance_compiled(p, v, a, j, t - S[dof, k])
             J[i, dof] = j
         last = 0
         while last + 1 < w and S[dof, last + 1] < np.inf:
             last += 1
-        d = duration - S[dof, last]
         p, v, a, j = C[dof, last, 0], C[dof, last, 1], C[dof, last, 2], C[dof, last, 3]
-        end_q[dof] = p + d * (v + d * (a / 2.0 + d * j / 6.0))
-        end_v[dof] = v + d * (a + d * j / 2.0)
-        end_a[dof] = a + d * j
+        end_q[dof], end_v[dof], end_a[dof] = _advance_compiled(p, v, a, j, duration - S[dof, last])
 
 
 @njit(cache=True)
@@ -297,9 +293,7 @@ def _knot_mismatch(knots, P, V, A, J, q_end, v_end, q_ref, v_ref) -> float:
     for k in range(K):
         d = knots[k + 1] - knots[k]
         for dof in range(n):
-            p, v, a, j = P[k, dof], V[k, dof], A[k, dof], J[k, dof]
-            q1 = p + d * (v + d * (a / 2.0 + d * j / 6.0))
-            v1 = v + d * (a + d * j / 2.0)
+            q1, v1, _ = _advance_compiled(P[k, dof], V[k, dof], A[k, dof], J[k, dof], d)
             qn = P[k + 1, dof] if k + 1 < K else q_end[dof]
             vn = V[k + 1, dof] if k + 1 < K else v_end[dof]
             err = max(err, abs(q1 - qn), abs(v1 - vn))
@@ -318,18 +312,17 @@ def _extrema(knots, P, V, A, J, q_end, lo, hi):
         for k in range(K):
             d = knots[k + 1] - knots[k]
             p, v, a, j = P[k, dof], V[k, dof], A[k, dof], J[k, dof]
-            roots = np.array([0.0, d, -1.0, -1.0])
+            r1 = r2 = -1.0  # roots of the velocity (-1: none)
             if j != 0.0:
                 disc = a * a - 2.0 * j * v
                 if disc >= 0.0:
-                    r = math.sqrt(disc)
-                    roots[2] = (-a + r) / j
-                    roots[3] = (-a - r) / j
+                    r1 = (-a + math.sqrt(disc)) / j
+                    r2 = (-a - math.sqrt(disc)) / j
             elif a != 0.0:
-                roots[2] = -v / a
-            for tau in roots:
+                r1 = -v / a
+            for tau in (0.0, d, r1, r2):
                 if 0.0 <= tau <= d:
-                    q = p + tau * (v + tau * (a / 2.0 + tau * j / 6.0))
+                    q = _advance_compiled(p, v, a, j, tau)[0]
                     lo[dof] = min(lo[dof], q)
                     hi[dof] = max(hi[dof], q)
 
