@@ -69,6 +69,7 @@ from pydrake.multibody.plant import (
 from pydrake.multibody.tree import Frame, JacobianWrtVariable, ModelInstanceIndex
 from pydrake.systems.framework import Context, Diagram, DiagramBuilder
 
+from ttdrake.kinematics.kr6 import Q_READY, R_6R, RACKET_PITCH, p_6R  # noqa: F401 (re-exported)
 from ttdrake.models import model_path
 from ttdrake.physics.table import TABLE_HEIGHT
 
@@ -92,14 +93,9 @@ BASE_Z = -0.55  # m, z_T of the base plate (the floor is at -TABLE_HEIGHT = -0.7
 X_TB = RigidTransform(RotationMatrix(), np.array([BASE_X, 0.0, BASE_Z]))
 PEDESTAL_SIZE = (0.40, 0.40)  # m, footprint of the pedestal box under the base (x_B, y_B)
 
-# Ready pose (choose, see the module docstring): forearm up, the racket upright above the wrist,
-# the face towards the opponent; every joint inside its limits, no contact.
-Q_READY = np.array([0.1048, 0.3474, -1.82, 0.0, 0.944, 0.0])  # rad
-
-# Racket frame on the flange, X_6R (the weld in racket.sdf, its bracket frame and racket_centre).
-RACKET_PITCH = np.deg2rad(25.0)  # rad, about y_6
-R_6R = RotationMatrix.MakeYRotation(RACKET_PITCH).matrix()
-p_6R = R_6R @ np.array([0.03, 0.0, 0.15])  # m
+# Ready pose (choose, see the module docstring) and the racket frame on the flange, X_6R (the
+# weld in racket.sdf, its bracket frame and racket_centre): written once in kinematics/kr6.py,
+# which the RSI emulator and guard import without pydrake. A test checks them against the URDF.
 
 
 @dataclass
