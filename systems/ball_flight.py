@@ -8,10 +8,16 @@ period. So the system's trajectory equals the batch physics' to rounding.
 Ports
 - input ``racket_pose`` (abstract RigidTransform X_TR, optional): the racket frame R (blade
   centre, x_R the face normal) in the table frame T, sampled at the start of each period.
-- input ``racket_velocity`` (6, optional): the racket's spatial velocity in T as Drake orders it,
-  [w; v]; only the linear part v_TR acts (the blade translates over one period).
+- input ``racket_velocity`` (6, optional): the racket frame's spatial velocity in T as Drake
+  orders it, [w_TR; v_TR]. The contact uses the velocity of the blade point the ball meets,
+  v_TR + w_TR x r (r from the blade centre to the ball centre's projection onto the blade
+  plane), not only the centre's: the blade turns during a stroke, so a ball met off-centre
+  meets a point moving differently from the centre. Over one period the blade then translates at
+  that velocity (its turn within one 1 ms period, at most about 0.6 deg at 10 rad/s, is
+  neglected).
 - output ``ball_state`` (9): p_TB, v_TB, w_B (m, m/s, rad/s), the true state (ground truth).
-- output ``ball_at_rest`` (1): 1 once the ball has come to rest on a surface.
+- output ``ball_at_rest`` (1): 1 once the ball has come to rest on a surface, or while it is
+  parked out of the scene between balls (``park``).
 """
 
 from __future__ import annotations
@@ -25,6 +31,10 @@ from ttdrake.physics.config import PhysicsConfig
 from ttdrake.physics.engine import STATUS_REST
 from ttdrake.physics.simulate import advance
 from ttdrake.physics.validate import as_batch, check_outside_table
+
+#: Where a parked ball waits (m, frame T): 10 m below the table, under the floor, out of every
+#: camera's view.
+PARKED_POSITION = np.array([0.0, 0.0, -10.0])
 
 
 class BallFlight(LeafSystem):
@@ -76,6 +86,13 @@ class BallFlight(LeafSystem):
         x[:9] = self._checked(state)
         context.get_mutable_discrete_state(self._state_index).SetFromVector(x)
 
+    def park(self, context: Context) -> None:
+        """Take the ball out of play: at rest at ``PARKED_POSITION`` until ``set_ball_state``."""
+        x = np.zeros(10)
+        x[:3] = PARKED_POSITION
+        x[9] = 1.0
+        context.get_mutable_discrete_state(self._state_index).SetFromVector(x)
+
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         x = context.get_discrete_state(self._state_index).get_value()
         if x[9] > 0.5:
@@ -88,7 +105,9 @@ class BallFlight(LeafSystem):
                 if self._racket_velocity.HasValue(context)
                 else np.zeros(6)
             )
-            racket = (X_TR.translation(), X_TR.rotation().matrix(), np.asarray(V)[3:6])
+            racket = contact_racket(
+                x[:9], X_TR, np.asarray(V, dtype=float), self._config.ball_radius
+            )
         state, status, _ = advance(x[:9], self._period, self._config, racket)
         new = np.empty(10)
         new[:9] = state
@@ -100,3 +119,33 @@ class BallFlight(LeafSystem):
 
     def _calc_rest(self, context: Context, output: BasicVector) -> None:
         output.SetAtIndex(0, context.get_discrete_state(self._state_index).get_value()[9])
+
+
+#: m, deepest a ball may be found behind the blade plane at the start of a period and still count as
+#: meeting the blade there (see ``contact_racket``)
+TUNNEL_DEPTH = 0.002
+
+
+def contact_racket(
+    ball: np.ndarray, X_TR: RigidTransform, V_TR: np.ndarray, radius: float = 0.02
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(p_TR, R_TR, v_TC) for the engine: the blade's pose and the velocity of its point C nearest
+    the ball centre B (its projection onto the blade plane), v_TC = v_TR + w_TR x p_RC (m/s).
+    ``ball`` is the ball's state (p_TB, v_TB, ...; frame T), ``V_TR`` = [w_TR; v_TR].
+
+    Within a period the engine moves the blade plane at v_TC; at the next period the plane is
+    sampled afresh from the arm. A turning blade's true plane differs from that straight-line
+    motion by up to w^2 |p_RC| h^2 / 2 (10 um at 20 rad/s, 5 cm off-centre, 1 ms), so a ball
+    about to meet the blade can be found just behind the freshly sampled plane. A ball at most
+    ``TUNNEL_DEPTH`` behind it and still moving into it counts as meeting it now: the plane is
+    moved back to the ball for this period (the engine still checks the blade ellipse)."""
+    R_TR = X_TR.rotation().matrix()
+    p_TR = X_TR.translation()
+    n = R_TR[:, 0]
+    d = ball[0:3] - p_TR
+    depth = d @ n - radius  # signed distance of the ball's surface from the blade plane
+    p_RC = d - (d @ n) * n
+    v_TC = V_TR[3:6] + np.cross(V_TR[0:3], p_RC)
+    if -TUNNEL_DEPTH < depth < 0.0 and (ball[3:6] - v_TC) @ n < 0.0:
+        p_TR = p_TR + (depth - 1e-12) * n
+    return p_TR, R_TR, v_TC

@@ -110,3 +110,43 @@ def test_bad_input_is_named():
         stroke_outcome(HIT, HIT[:3], 2.0 * np.eye(3), np.zeros(3), 2.0)
     with pytest.raises(ValueError, match="goal_x"):
         stroke_outcome_from_action(HIT, act, np.inf)
+
+
+@pytest.mark.parametrize("bounce", ["paper", "realistic"])
+def test_return_outcome_of_the_ball_after_the_contact_equals_the_stroke_outcome(bounce):
+    """The closed loop scores a return from the ball's state after the contact; that must give
+    the landing, h and flags of the one-step environment's stroke outcome exactly."""
+    from ttdrake.physics.racket import racket_state_at_hit
+    from ttdrake.physics.simulate import advance
+    from ttdrake.physics.stroke import return_outcome
+
+    cfg = PhysicsConfig.named(bounce)
+    rng = np.random.default_rng(5)
+    for _ in range(8):
+        s = np.array(
+            [
+                -0.2,
+                rng.uniform(-0.3, 0.3),
+                rng.uniform(0.1, 0.4),
+                -5.0,
+                0.3,
+                0.5,
+                *rng.uniform(-40, 40, 3),
+            ]
+        )
+        a = np.array([rng.uniform(-0.3, 0.3), rng.uniform(-0.5, 0.5), rng.uniform(0.3, 2.0)])
+        want = stroke_outcome_from_action(s[None], a[None], 2.2, cfg)
+        racket = racket_state_at_hit(s[:3], s[3:6], a, 0.02)
+        after, _, contacts = advance(s, 1e-3, cfg, racket)  # the contact is at t = 0
+        assert contacts >= 1
+        z_max = max(s[2], after[2])
+        for _ in range(29):  # 30 ms on: the monitor of the closed loop samples every 1 ms
+            after, _, _ = advance(after, 1e-3, cfg)
+            z_max = max(z_max, after[2])
+        got = return_outcome(after, True, s[0], 2.2, cfg, z_max_before=z_max)
+        np.testing.assert_allclose(got.landing_point, want.landing_point, atol=1e-9)
+        # h: exact where the ball gets halfway to the goal; else its highest point, which the
+        # 1 ms samples between the contact and the state given find to g (1 ms)^2 / 8
+        np.testing.assert_allclose(got.height, want.height, atol=2e-6)
+        for flag in ("net", "landed_opponent", "landed_own", "landed_out", "never"):
+            assert bool(getattr(got, flag)[0]) == bool(getattr(want, flag)[0])

@@ -333,8 +333,23 @@ def stroke_one(ball, rk, n_r, x_goal, prm, h, t_contact_max, t_flight_max, row):
     row[SO_HIT] = 1.0 if hit else 0.0
     row[SO_CT], row[SO_CX], row[SO_CY], row[SO_CZ] = rec1[0, 0], rec1[0, 1], rec1[0, 2], rec1[0, 3]
     # Phase 2: the returned (or missed) ball to the table-surface plane.
+    return_flight(s, hit, rec1[0, 1], x_goal, -np.inf, prm, h, t_flight_max, row)
+    row[SO_STEPS] += steps
+
+
+@njit(cache=True)
+def return_flight(s, hit, x_contact, x_goal, z_max_before, prm, h, t_flight_max, row):
+    """The second phase of ``stroke_one``: fly a returned (``hit``) or missed ball from state
+    ``s`` (modified in place) to the first crossing of z = r and fill the row's SO_END, SO_LX,
+    SO_LY, SO_LT (from the start of this phase), SO_H, SO_ZMAX and SO_STEPS (this phase's steps).
+    ``x_contact`` is the ball centre's x at the racket contact (for h); unused for a miss.
+    ``z_max_before``: the highest centre height since the contact, for a flight that starts
+    after it (-inf when ``s`` is the state at the contact)."""
+    r = prm[P_R]
+    out = np.zeros(OUT_COLS)
+    rk = np.zeros(RACKET_COLS)
     if hit:
-        x_mid = 0.5 * (rec1[0, 1] + x_goal)
+        x_mid = 0.5 * (x_contact + x_goal)
         ev2 = np.empty((3, EV_COLS))
         set_event(ev2, 0, 0.0, 0.0, 1.0, r, 0.0, KIND_MARK, FLAG_TERMINAL)
         set_event(ev2, 1, -1.0, 0.0, 0.0, -(prm[P_NETX] - r), 0.0, KIND_NET, FLAG_TERMINAL)
@@ -344,9 +359,8 @@ def stroke_one(ball, rk, n_r, x_goal, prm, h, t_contact_max, t_flight_max, row):
         set_event(ev2, 0, 0.0, 0.0, 1.0, r, 0.0, KIND_MARK, FLAG_TERMINAL)
     rec2 = np.full((ev2.shape[0], 4), np.nan)
     st2 = fly(s, t_flight_max, h, prm, ev2, rk, rec2, out)
-    steps += out[1]
-    row[SO_STEPS] = steps
-    row[SO_ZMAX] = out[2]
+    row[SO_STEPS] = out[1]
+    row[SO_ZMAX] = max(out[2], z_max_before)
     if st2 == 0:
         row[SO_END] = END_LANDED
         row[SO_LX], row[SO_LY], row[SO_LT] = rec2[0, 1], rec2[0, 2], rec2[0, 0]
@@ -360,7 +374,7 @@ def stroke_one(ball, rk, n_r, x_goal, prm, h, t_contact_max, t_flight_max, row):
     if hit and not np.isnan(rec2[2, 0]):
         row[SO_H] = rec2[2, 3]
     else:
-        row[SO_H] = out[2]
+        row[SO_H] = row[SO_ZMAX]
 
 
 @njit(cache=True, parallel=True)

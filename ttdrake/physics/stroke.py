@@ -131,6 +131,50 @@ def stroke_outcome_from_action(
     return stroke_outcome(hit_state, p_TR, R_TR, v_TR, goal_x, config)
 
 
+def return_outcome(
+    ball: np.ndarray,
+    hit: bool,
+    x_contact: float,
+    goal_x: float,
+    config: PhysicsConfig | None = None,
+    z_max_before: float = -np.inf,
+) -> StrokeOutcome:
+    """The outcome of one ball already past the racket: the second phase of ``stroke_outcome``.
+
+    ``ball`` (9,) is a returned (``hit``) or missed ball's state some time after the contact,
+    with no further racket contact to come, and not yet halfway to the goal; ``x_contact`` (m)
+    the ball centre's x_T at the contact (for h; unused for a miss); ``z_max_before`` (m) its
+    highest centre height between the contact and ``ball`` (for an h that falls back on the
+    highest point). The landing, h and the flags follow exactly the
+    definitions above (the same compiled code as ``stroke_outcome``), so a closed-loop
+    simulation that measures its returns with this function scores them as the one-step
+    environment does. ``contact_point`` / ``contact_time`` are NaN (not known here) and
+    ``landing_time`` counts from ``ball``'s time.
+    """
+    config = config or PhysicsConfig()
+    s = as_batch("ball state", ball, 9)[0].copy()
+    if not (np.isfinite(x_contact) or not hit) or not np.isfinite(goal_x):
+        raise ValueError("return_outcome: x_contact (for a hit) and goal_x must be finite")
+    if hit and s[0] >= 0.5 * (x_contact + goal_x):
+        raise ValueError(
+            "return_outcome: the ball is already halfway to the goal; pass a state before"
+        )
+    row = np.full((1, engine.SO_COLS), np.nan)
+    row[0, engine.SO_HIT] = 1.0 if hit else 0.0
+    engine.return_flight(
+        s,
+        bool(hit),
+        float(x_contact),
+        float(goal_x),
+        float(z_max_before),
+        config.param_vector(),
+        config.step,
+        config.flight_timeout,
+        row[0],
+    )
+    return _outcome(row, config)
+
+
 def _outcome(rows: np.ndarray, config: PhysicsConfig) -> StrokeOutcome:
     table = config.table
     hit = rows[:, engine.SO_HIT] > 0.5
