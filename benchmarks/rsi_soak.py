@@ -32,7 +32,12 @@ import numpy as np
 
 from ttdrake.hardware.kr6_limits import KR6_LIMITS
 from ttdrake.hardware.rsi_driver import RsiDriver, RsiDriverConfig
-from ttdrake.hardware.rsi_emulator import EMULATOR_FAULTS, HOME_Q, EmulatorConfig, EmulatorProcess
+from ttdrake.hardware.rsi_emulator import (
+    EMULATOR_FAULTS,
+    RSI_START_Q,
+    EmulatorConfig,
+    EmulatorProcess,
+)
 
 CYCLE_S = 0.004
 #: faults that make their own cycle late by construction (the datagram or reply never counts)
@@ -50,10 +55,10 @@ def _load(stop: mp.Event) -> None:
 
 
 def _trajectory(t: float) -> np.ndarray:
-    """A smooth joint trajectory (rad) around home, within the speed and accel limits."""
+    """A smooth joint trajectory (rad) around the RSI start pose, within speed and accel limits."""
     amp = np.array([0.5, 0.25, 0.4, 0.8, 0.6, 1.0])
     freq = np.array([0.4, 0.3, 0.5, 0.7, 0.6, 0.8])
-    return HOME_Q + amp * np.sin(2.0 * np.pi * freq * t)
+    return RSI_START_Q + amp * np.sin(2.0 * np.pi * freq * t)
 
 
 def _schedule(rng: np.random.Generator, cycles: int, kinds: tuple[str, ...], each: int) -> dict:

@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from ttdrake.hardware.rsi_emulator import HOME_Q, EmulatorConfig, RsiEmulator
+from ttdrake.hardware.rsi_emulator import RSI_START_Q, EmulatorConfig, RsiEmulator
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -41,9 +41,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--start-deg",
         type=float,
         nargs=6,
-        default=np.rad2deg(HOME_Q).tolist(),
+        default=np.rad2deg(RSI_START_Q).tolist(),
         metavar=("A1", "A2", "A3", "A4", "A5", "A6"),
-        help="axis angles at RSI start (deg)",
+        help="axis angles at RSI start (deg; default: the ready pose)",
     )
     p.add_argument("--window-deg", type=float, default=90.0, help="correction limit +- (deg)")
     p.add_argument("--sen-type", default="ImFree", help="expected Type of <Sen> replies")

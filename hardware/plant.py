@@ -37,7 +37,11 @@ latency is not a port either: give ``LatencyConfig.command_latency_s`` to the St
 
 The plant needs a Simulator paced at real time (``set_target_realtime_rate(1.0)``): commands are
 stamped with their context time on the monotonic clock, and a Simulator that falls behind real
-time makes them stale, which the RSI driver's watchdog answers by ramping the arm to rest.
+time makes them stale, which the RSI driver's watchdog answers by ramping the arm to rest. The
+exception is a lock-step driver and controller (``RsiDriverConfig.lockstep``, e.g. the emulator
+with ``EmulatorConfig.lockstep``): the driver's clock is then the diagram clock (offset 0), each
+arm update waits for its own RSI cycle, and the Simulator may run at any pace; files replayed with
+``CaptureSource(..., t_origin=0.0)`` then give capture times on the diagram clock as they are.
 The caller owns the driver and the camera driver (start them before simulating and
 ``close()`` them after, which ramps down and sends Stop).
 """

@@ -18,6 +18,18 @@ It behaves like the controller side of RSI as open drivers describe it (FACTS.md
 - the actual axis angles follow the set point ``lag_cycles`` cycles late (the servo lag), which is
   the tracking error this controller model allows.
 
+The per-cycle rule (absolute corrections, the three clamps, the servo lag) is
+:func:`~ttdrake.hardware.rsi_controller_model.controller_cycle`; this module adds the network,
+the clock and the fault injection around it. RSI starts from :data:`RSI_START_Q`, the ready pose
+(the KRL program moves the arm there with a PTP before RSI_ON).
+
+Lock-step mode (``EmulatorConfig.lockstep``), as some controller simulators offer: the emulator
+does not follow the wall clock. After the ``<Rob>`` of cycle k it waits for the reply with that
+IPOC for as long as it takes (up to ``lockstep_timeout_s``, after which RSI ends with reason
+"timeout"), applies it and sends the next ``<Rob>`` at once. Every cycle is on time (Delay stays
+0) and the recorded cycle times are ``k * cycle_s``, so with a lock-step
+:class:`~ttdrake.hardware.rsi_driver.RsiDriver` a run is the same whatever the thread scheduling.
+
 The emulator also injects faults on its own side of the link at given cycles (for the soak
 benchmark): dropped, duplicated, reordered, malformed (truncated or NaN-bearing) and oversized
 datagrams, and dropped replies.
@@ -39,6 +51,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ttdrake.hardware.kr6_limits import KR6_LIMITS, JointLimits, flange_pose, kuka_abc
+from ttdrake.hardware.rsi_controller_model import controller_cycle, initial_axis_state
 from ttdrake.hardware.rsi_messages import (
     CartesianPose,
     RobMessage,
@@ -48,8 +61,16 @@ from ttdrake.hardware.rsi_messages import (
     parse_sen,
 )
 from ttdrake.hardware.udp import enable_rx_timestamps, recv_timestamped
+from ttdrake.kinematics.kr6 import Q_READY
 
-#: A common start pose (rad): upper arm up, forearm horizontal (RIst X=445 mm, Z=890 mm).
+#: The default RSI start pose (rad): the ready pose, where the KRL program's PTP leaves the arm
+#: before RSI_ON, so the +-90 deg correction window is centred on the poses the planner commands.
+RSI_START_Q = Q_READY.copy()
+RSI_START_Q.setflags(write=False)
+#: A second pose (rad), not the start pose: upper arm up, forearm horizontal (RIst X=445 mm,
+#: Z=890 mm). Kept only for tests/hardware/test_rsi_guard.py, whose cases are written for its
+#: geometry (A2 at -90 deg, so its window reaches -180 deg inside the -190 deg joint limit; the
+#: fence case swings the upper arm forward and down from it).
 HOME_Q = np.deg2rad([0.0, -90.0, 90.0, 0.0, 0.0, 0.0])
 EMULATOR_FAULTS = (
     "drop_rob",
@@ -60,6 +81,8 @@ EMULATOR_FAULTS = (
     "nan_field",
     "oversized",
 )
+#: Faults that still leave every cycle a valid reply (the driver ignores the stale copies).
+LOCKSTEP_FAULTS = ("duplicate", "reorder")
 
 
 @dataclass
@@ -73,7 +96,7 @@ class EmulatorConfig:
     cycle_s: float = 0.004  #: interpolation cycle (s): 0.004 IPO_FAST or 0.012
     reply_deadline_s: float | None = None  #: reply must arrive within this (s); None: one cycle
     timeout_cycles: int = 100  #: consecutive late cycles that end RSI
-    q_start: list[float] = field(default_factory=lambda: HOME_Q.tolist())  #: start pose (rad)
+    q_start: list[float] = field(default_factory=lambda: RSI_START_Q.tolist())  #: start pose (rad)
     correction_window_rad: float = float(np.deg2rad(90.0))  #: AXISCORR +- limit (rad)
     lag_cycles: int = 1  #: actual axes follow the set point this many cycles late
     sen_type: str = "ImFree"  #: expected Type of <Sen> replies
@@ -84,18 +107,32 @@ class EmulatorConfig:
     faults: dict[int, str] = field(default_factory=dict)  #: cycle index -> fault to inject
     realtime_priority: int | None = None  #: SCHED_FIFO priority of the loop (needs rights)
     limits: JointLimits = field(default_factory=lambda: KR6_LIMITS)
+    #: lock-step: no wall clock; wait for each cycle's reply, then send the next <Rob> at once
+    lockstep: bool = False
+    lockstep_timeout_s: float = 10.0  #: lock-step: longest wait for a reply before "timeout" (s)
 
     def __post_init__(self) -> None:
         bad = set(self.faults.values()) - set(EMULATOR_FAULTS)
         if bad:
             raise ValueError(f"unknown emulator faults {sorted(bad)}; known: {EMULATOR_FAULTS}")
+        withheld = set(self.faults.values()) - set(LOCKSTEP_FAULTS)
+        if self.lockstep and withheld:
+            # Each of these leaves a cycle without a valid reply, which in lock-step is a wait
+            # of lockstep_timeout_s followed by the end of RSI: never what a test wants.
+            raise ValueError(
+                f"faults {sorted(withheld)} withhold a datagram or its reply and would end a "
+                f"lock-step run by its timeout; lock-step allows only {LOCKSTEP_FAULTS}"
+            )
+        if self.lockstep_timeout_s <= 0.0:
+            raise ValueError("lockstep_timeout_s must be positive")
         if self.timeout_cycles < 1 or self.lag_cycles < 0 or self.cycle_s <= 0.0:
             raise ValueError("timeout_cycles >= 1, lag_cycles >= 0 and cycle_s > 0 are required")
 
 
 @dataclass
 class EmulatorReport:
-    """What the emulated controller saw. Times on ``time.monotonic`` (s), angles in rad."""
+    """What the emulated controller saw. Times on ``time.monotonic`` (s), angles in rad; in
+    lock-step the cycle times ``t`` are the controller's own clock, ``k * cycle_s``."""
 
     cycles: int = 0  #: <Rob> cycles run
     timely: int = 0  #: cycles answered in time
@@ -188,7 +225,8 @@ class RsiEmulator:
 
     def run(self, duration_s: float | None = None) -> EmulatorReport:
         """Run the controller loop in the calling thread until RSI ends, ``stop()`` or the
-        duration (s) passes. Returns the report."""
+        duration (s; of controller time, ``k * cycle_s``, in lock-step) passes. Returns the
+        report."""
         cfg = self.config
         if cfg.realtime_priority is not None:
             try:
@@ -197,14 +235,12 @@ class RsiEmulator:
                 self.report.realtime = False
             else:
                 self.report.realtime = True
-        lim = cfg.limits
         dest = (cfg.driver_host, cfg.driver_port)
         deadline_s = cfg.cycle_s if cfg.reply_deadline_s is None else cfg.reply_deadline_s
+        if cfg.lockstep:
+            deadline_s = cfg.lockstep_timeout_s
         q_start = np.asarray(cfg.q_start, dtype=float)
-        q_sp = q_start.copy()
-        lagged = [q_start.copy() for _ in range(cfg.lag_cycles + 1)]
-        correction = np.zeros(6)
-        step_max = lim.v_max * cfg.cycle_s
+        axes = initial_axis_state(q_start, cfg.lag_cycles)
         consecutive_late = 0
         previous_datagram = b""
         t0 = time.monotonic()
@@ -213,22 +249,25 @@ class RsiEmulator:
         sock = self._sock
         try:
             while not self._stop.is_set():
-                t_send = t0 + k * cfg.cycle_s
-                if duration_s is not None and t_send - t0 >= duration_s:
+                # The schedule: the wall clock, or in lock-step the controller's own cycle clock.
+                t_send = k * cfg.cycle_s if cfg.lockstep else t0 + k * cfg.cycle_s
+                if duration_s is not None and k * cfg.cycle_s >= duration_s:
                     break
                 if cfg.max_cycles is not None and k >= cfg.max_cycles:
                     break
-                wait = t_send - time.monotonic()
-                if wait > 0:
-                    time.sleep(wait)
-                elif wait < -cfg.cycle_s:
-                    # This process was not scheduled for more than a cycle (a real controller
-                    # never is): move the schedule on rather than send a burst of datagrams.
-                    t0 -= wait
-                    t_send -= wait
-                    rep.schedule_slips += 1
+                if not cfg.lockstep:
+                    wait = t_send - time.monotonic()
+                    if wait > 0:
+                        time.sleep(wait)
+                    elif wait < -cfg.cycle_s:
+                        # This process was not scheduled for more than a cycle (a real
+                        # controller never is): move the schedule on rather than send a burst.
+                        t0 -= wait
+                        t_send -= wait
+                        rep.schedule_slips += 1
                 ipoc = cfg.ipoc_start + int(round(k * cfg.cycle_s * 1000.0))
-                q_act = lagged[0]
+                q_sp = axes.q_setpoint
+                q_act = axes.q_actual
                 p, R = flange_pose(q_act)
                 p_sp, R_sp = flange_pose(q_sp)
                 datagram = build_rob(
@@ -248,22 +287,25 @@ class RsiEmulator:
                 reply = self._await_reply(sock, ipoc, t_sent + deadline_s, fault == "drop_sen")
                 with self._lock:
                     if k < cfg.history_cycles:
-                        self._t[k] = t_sent
+                        self._t[k] = t_send if cfg.lockstep else t_sent
                         self._q_sp[k] = q_sp
                         self._q_act[k] = q_act
                         self._timely[k] = reply is not None
-                        self._send_late[k] = t_sent - t_send
+                        self._send_late[k] = 0.0 if cfg.lockstep else t_sent - t_send
                     rep.cycles = k + 1
                     rep.q_setpoint_last = q_sp.tolist()
                     if fault is not None:
                         rep.faults_injected[fault] = rep.faults_injected.get(fault, 0) + 1
                     if reply is None:
+                        if cfg.lockstep and self._stop.is_set():
+                            break  # stopped while waiting: "shutdown", not a late cycle
                         consecutive_late += 1
                         rep.late += 1
                         rep.max_consecutive_late = max(rep.max_consecutive_late, consecutive_late)
-                        if consecutive_late >= cfg.timeout_cycles:
+                        if consecutive_late >= cfg.timeout_cycles or cfg.lockstep:
                             rep.ended = "timeout"
                             break
+                        correction = None  # hold the correction in force
                     else:
                         msg, t_reply = reply
                         rep.timely += 1
@@ -273,12 +315,20 @@ class RsiEmulator:
                         if msg.stop:
                             rep.ended = "stop"
                             break
-                    q_new, violated = self._apply(q_start, q_sp, correction, step_max)
-                    if violated and cfg.stop_on_violation:
+                    axes, clamps = controller_cycle(
+                        axes,
+                        correction,
+                        q_start,
+                        cfg.correction_window_rad,
+                        cfg.limits,
+                        cfg.cycle_s,
+                    )
+                    rep.window_violations += clamps.window
+                    rep.joint_limit_violations += clamps.joint_limit
+                    rep.speed_violations += clamps.speed
+                    if clamps.any and cfg.stop_on_violation:
                         rep.ended = "limit"
                         break
-                q_sp = q_new
-                lagged = lagged[1:] + [q_sp.copy()]
                 k += 1
         finally:
             with self._lock:
@@ -286,32 +336,6 @@ class RsiEmulator:
                     rep.ended = "shutdown"
             sock.close()
         return self.snapshot()
-
-    def _apply(
-        self, q_start: np.ndarray, q_sp: np.ndarray, correction: np.ndarray, step_max: np.ndarray
-    ) -> tuple[np.ndarray, bool]:
-        """New set point for an absolute ``correction`` (rad) with the controller's clamps."""
-        cfg = self.config
-        rep = self.report
-        w = cfg.correction_window_rad
-        violated = False
-        # 1e-4 deg is the resolution of the XML numbers; allow it on every comparison.
-        tol = np.deg2rad(2e-4)
-        clamped = np.clip(correction, -w, w)
-        if np.any(np.abs(clamped - correction) > tol):
-            rep.window_violations += 1
-            violated = True
-        target = q_start + clamped
-        lim = cfg.limits
-        within = np.clip(target, lim.q_min, lim.q_max)
-        if np.any(np.abs(within - target) > tol):
-            rep.joint_limit_violations += 1
-            violated = True
-        step = np.clip(within - q_sp, -step_max, step_max)
-        if np.any(np.abs(step - (within - q_sp)) > tol):
-            rep.speed_violations += 1
-            violated = True
-        return q_sp + step, violated
 
     def _send_with_fault(
         self,
@@ -348,10 +372,13 @@ class RsiEmulator:
         rep = self.report
         while True:
             remaining = deadline - time.monotonic()
-            sock.settimeout(max(remaining, 0.0))
+            # Wait in slices so that stop() ends a long (lock-step) wait promptly.
+            sock.settimeout(min(max(remaining, 0.0), 0.05))
             try:
                 data, _, t_rx = recv_timestamped(sock)
             except (TimeoutError, BlockingIOError, InterruptedError):
+                if remaining > 0.05 and not self._stop.is_set():
+                    continue
                 return None
             except OSError:
                 return None

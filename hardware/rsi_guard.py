@@ -25,6 +25,7 @@ State (``q_out``, ``v_out``, mode) lives in this object; the driver owns one per
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -91,6 +92,15 @@ class MotionGuard:
         self.mode = RESUMING
         self.counters = GuardCounters()
         self._last_target: np.ndarray | None = None
+
+    def __deepcopy__(self, memo) -> MotionGuard:
+        """A copy that shares the (never modified) config and limits and copies the state: a
+        simulated plant copies its guard every 4 ms cycle."""
+        other = copy.copy(self)
+        other.q_out = self.q_out.copy()
+        other.v_out = self.v_out.copy()
+        other.counters = copy.copy(self.counters)
+        return other
 
     @property
     def correction(self) -> np.ndarray:

@@ -1,4 +1,5 @@
-"""The controller emulator's rules: consecutive-late timeout, Delay, clamps, Stop."""
+"""The controller emulator's rules: consecutive-late timeout, Delay, clamps, Stop, lock-step; and
+the pure controller model it runs each cycle (:mod:`ttdrake.hardware.rsi_controller_model`)."""
 
 from __future__ import annotations
 
@@ -6,9 +7,22 @@ import socket
 import threading
 
 import numpy as np
+import pytest
 
-from ttdrake.hardware.rsi_emulator import HOME_Q, EmulatorConfig, RsiEmulator
-from ttdrake.hardware.rsi_messages import SenMessage, build_sen, parse_rob
+from ttdrake.hardware.kr6_limits import KR6_LIMITS
+from ttdrake.hardware.rsi_controller_model import (
+    CLAMP_TOLERANCE_RAD,
+    AxisState,
+    controller_cycle,
+    initial_axis_state,
+)
+from ttdrake.hardware.rsi_emulator import RSI_START_Q, EmulatorConfig, RsiEmulator
+from ttdrake.hardware.rsi_messages import SenMessage, build_sen, parse_rob, parse_sen
+
+CYCLE = 0.004
+WINDOW = float(np.deg2rad(90.0))
+STEP_MAX = KR6_LIMITS.v_max * CYCLE  #: largest set-point step per cycle (rad)
+TOL = CLAMP_TOLERANCE_RAD
 
 
 class Responder(threading.Thread):
@@ -22,6 +36,7 @@ class Responder(threading.Thread):
         self.sock.settimeout(0.05)
         self.policy = policy
         self.delays: list[int] = []
+        self.sent: list[np.ndarray] = []  #: corrections sent, as the controller parses them
         self.done = threading.Event()
 
     @property
@@ -41,7 +56,9 @@ class Responder(threading.Thread):
             count += 1
             if reply is not None:
                 corr, stop = reply
-                self.sock.sendto(build_sen(SenMessage(rob.ipoc, corr, stop)), addr)
+                datagram = build_sen(SenMessage(rob.ipoc, corr, stop))
+                self.sent.append(parse_sen(datagram).correction)
+                self.sock.sendto(datagram, addr)
 
 
 def _run(policy, cycles: int, **kw) -> tuple:
@@ -85,21 +102,161 @@ def test_corrections_are_absolute_and_clamped_to_the_window() -> None:
     def policy(i: int, rob):
         return (big * min(i, 100) / 100.0, None)  # ramps A1 towards 120 deg
 
-    report, _ = _run(policy, 200, stop_on_violation=False)
-    assert report.window_violations > 0
+    # Lock-step: every cycle is answered, so the run is the same whatever the scheduling.
+    report, _ = _run(policy, 200, stop_on_violation=False, lockstep=True)
+    assert report.window_violations == 124  # replies 76 to 199 ask for more than 90 deg
     a1 = report.q_setpoint[:, 0]
-    assert np.max(a1) <= HOME_Q[0] + np.deg2rad(90.0) + 1e-6
-    np.testing.assert_allclose(a1[-1], HOME_Q[0] + np.deg2rad(90.0), atol=1e-6)
+    assert np.max(a1) <= RSI_START_Q[0] + WINDOW + 1e-6
+    np.testing.assert_allclose(a1[-1], RSI_START_Q[0] + WINDOW, atol=1e-6)
     # The actual axes follow the set point one cycle late.
     np.testing.assert_allclose(report.q_actual[1:], report.q_setpoint[:-1])
 
 
 def test_a_speed_violation_ends_rsi_with_the_monitor_on() -> None:
     jump = np.deg2rad([10.0, 0, 0, 0, 0, 0])  # 10 deg in one 4 ms cycle: 2500 deg/s
-    report, _ = _run(lambda i, rob: (jump if i >= 5 else np.zeros(6), None), 100)
-    assert report.ended == "limit" and report.speed_violations == 1
+    report, _ = _run(lambda i, rob: (jump if i >= 5 else np.zeros(6), None), 100, lockstep=True)
+    assert report.ended == "limit" and report.speed_violations == 1 and report.cycles == 6
 
 
 def test_stop_ends_rsi() -> None:
-    report, _ = _run(lambda i, rob: (np.zeros(6), i >= 20), 100)
+    report, _ = _run(lambda i, rob: (np.zeros(6), i >= 20), 100, lockstep=True)
     assert report.ended == "stop" and report.cycles == 21
+
+
+# ------------------------------------------------------------------------------ lock-step
+
+
+def test_lockstep_keeps_every_cycle_on_time_on_the_controller_clock() -> None:
+    """Lock-step: cycle times are k * cycle_s, Delay stays 0, the recorded set points are the
+    controller model run on the replies the PC sent (the emulator has no copy of the rule)."""
+
+    def policy(i: int, rob):  # A4 and A6 sweep at 1 and 2 rad/s: within every limit
+        return (np.array([0, 0, 0, 1.0, 0, 2.0]) * i * CYCLE, None)
+
+    report, responder = _run(policy, 150, lockstep=True, lag_cycles=2)
+    assert report.ended == "shutdown" and report.cycles == 150
+    assert report.timely == 150 and report.late == 0 and set(responder.delays) == {0}
+    np.testing.assert_array_equal(report.t, np.arange(150) * CYCLE)
+    np.testing.assert_array_equal(report.send_lateness_s, 0.0)
+    state = initial_axis_state(RSI_START_Q, 2)
+    for k, correction in enumerate(responder.sent):
+        np.testing.assert_array_equal(report.q_setpoint[k], state.q_setpoint)
+        np.testing.assert_array_equal(report.q_actual[k], state.history[0])
+        state, clamps = controller_cycle(state, correction, RSI_START_Q, WINDOW, KR6_LIMITS, CYCLE)
+        assert not clamps.any
+    # AIPos two cycles behind ASPos.
+    np.testing.assert_array_equal(report.q_actual[2:], report.q_setpoint[:-2])
+
+
+def test_lockstep_ends_by_timeout_when_a_reply_never_comes() -> None:
+    report, responder = _run(
+        lambda i, rob: None if i >= 20 else (np.zeros(6), None),
+        100,
+        lockstep=True,
+        lockstep_timeout_s=0.2,
+    )
+    assert report.ended == "timeout" and report.cycles == 21 and report.late == 1
+    assert report.timely == 20 and set(responder.delays) == {0}
+
+
+def test_lockstep_refuses_faults_that_withhold_a_reply() -> None:
+    with pytest.raises(ValueError, match="lock-step"):
+        EmulatorConfig(lockstep=True, faults={10: "drop_sen"})
+    EmulatorConfig(lockstep=True, faults={10: "duplicate", 20: "reorder"})  # harmless ones
+
+
+# ------------------------------------------------------------------- the controller model
+
+
+def _one_cycle(correction, q_start=RSI_START_Q, q_setpoint=None):
+    """One cycle from a state whose set point is ``q_setpoint`` (default the start pose)."""
+    q_sp = np.asarray(q_start if q_setpoint is None else q_setpoint, dtype=float)
+    state = AxisState(q_sp, np.tile(q_sp, (2, 1)), np.zeros(6))
+    return controller_cycle(state, correction, q_start, WINDOW, KR6_LIMITS, CYCLE)
+
+
+@pytest.mark.parametrize("lag", [0, 1, 2])
+def test_model_actual_axes_follow_the_set_point_lag_cycles_late(lag: int) -> None:
+    state = initial_axis_state(RSI_START_Q, lag)
+    assert state.history.shape == (lag + 1, 6) and state.lag_cycles == lag
+    set_points, actual = [], []
+    for k in range(12):
+        set_points.append(state.q_setpoint.copy())
+        actual.append(state.q_actual.copy())
+        correction = np.full(6, 1e-3) * k  # 0.25 rad/s on every axis: no clamp
+        state, clamps = controller_cycle(state, correction, RSI_START_Q, WINDOW, KR6_LIMITS, CYCLE)
+        assert not clamps.any
+    set_points, actual = np.array(set_points), np.array(actual)
+    np.testing.assert_array_equal(actual[lag:], set_points[: len(set_points) - lag])
+    np.testing.assert_array_equal(actual[:lag], np.tile(RSI_START_Q, (lag, 1)))
+    # Absolute corrections: the set point of cycle k is the start pose plus reply k - 1.
+    np.testing.assert_allclose(set_points[5], RSI_START_Q + 4e-3, rtol=0, atol=1e-15)
+
+
+def test_model_window_flag_fires_exactly_when_the_window_binds() -> None:
+    edge = RSI_START_Q + np.array([WINDOW, 0, 0, 0, 0, 0])  # already at the window's edge
+    for excess, fires in ((0.5 * TOL, False), (1.5 * TOL, True)):
+        correction = np.array([WINDOW + excess, 0, 0, 0, 0, 0])
+        state, clamps = _one_cycle(correction, q_setpoint=edge)
+        assert (clamps.window, clamps.joint_limit, clamps.speed) == (fires, False, False)
+        assert clamps.any == fires
+        np.testing.assert_array_equal(state.q_setpoint, edge)  # clipped to +w either way
+        np.testing.assert_array_equal(state.correction, correction)  # held as sent
+
+
+def test_model_joint_limit_flag_fires_exactly_when_the_limit_binds() -> None:
+    q_start = RSI_START_Q.copy()
+    q_start[0] = KR6_LIMITS.q_max[0] - 0.1  # A1 0.1 rad below its limit
+    at_limit = q_start + np.array([0.1, 0, 0, 0, 0, 0])
+    for excess, fires in ((0.5 * TOL, False), (1.5 * TOL, True)):
+        state, clamps = _one_cycle(np.array([0.1 + excess, 0, 0, 0, 0, 0]), q_start, at_limit)
+        assert (clamps.window, clamps.joint_limit, clamps.speed) == (False, fires, False)
+        np.testing.assert_allclose(state.q_setpoint[0], KR6_LIMITS.q_max[0], rtol=0, atol=1e-15)
+
+
+def test_model_window_is_applied_before_the_joint_limits() -> None:
+    # A2 at the ready pose (19.9 deg) plus the full +90 deg window passes its 45 deg limit.
+    start_a2 = RSI_START_Q[1]
+    q_sp = RSI_START_Q.copy()
+    q_sp[1] = KR6_LIMITS.q_max[1] - 0.5 * STEP_MAX[1]
+    state, clamps = _one_cycle(np.array([0, 2.0, 0, 0, 0, 0]), q_setpoint=q_sp)
+    assert start_a2 + WINDOW > KR6_LIMITS.q_max[1]
+    assert clamps.window and clamps.joint_limit and not clamps.speed
+    assert state.q_setpoint[1] == KR6_LIMITS.q_max[1]
+
+
+def test_model_speed_flag_fires_exactly_when_the_step_binds() -> None:
+    for excess, fires in ((0.5 * TOL, False), (1.5 * TOL, True)):
+        correction = np.array([STEP_MAX[0] + excess, 0, 0, 0, 0, 0])
+        state, clamps = _one_cycle(correction)
+        assert (clamps.window, clamps.joint_limit, clamps.speed) == (False, False, fires)
+        # The step is clipped either way; only beyond the tolerance does it count.
+        expected = RSI_START_Q[0] + STEP_MAX[0]
+        np.testing.assert_allclose(state.q_setpoint[0], expected, rtol=0, atol=1e-15)
+
+
+def test_model_none_holds_the_correction_in_force() -> None:
+    """A late cycle (None) keeps the last reply's correction: the set point goes on towards it
+    at the speed limit and stops there (hold last value, not a jump back to the start pose)."""
+    state = initial_axis_state(RSI_START_Q, 1)
+    correction = np.array([3.0 * STEP_MAX[0], 0, 0, 0, 0, 0])
+    a1, speed = [], []
+    for reply in (correction, None, None, None):
+        state, clamps = controller_cycle(state, reply, RSI_START_Q, WINDOW, KR6_LIMITS, CYCLE)
+        np.testing.assert_array_equal(state.correction, correction)
+        a1.append(state.q_setpoint[0] - RSI_START_Q[0])
+        speed.append(clamps.speed)
+    np.testing.assert_allclose(np.array(a1) / STEP_MAX[0], [1, 2, 3, 3], rtol=0, atol=1e-12)
+    assert speed == [True, True, False, False]
+    # The axes (history[0]) have caught up with the set point, to float rounding.
+    np.testing.assert_allclose(state.history[0], state.history[1], rtol=0, atol=1e-15)
+
+
+def test_model_state_is_immutable_and_checked() -> None:
+    state = initial_axis_state(RSI_START_Q, 1)
+    with pytest.raises(ValueError):
+        state.q_setpoint[0] = 1.0  # read-only array
+    with pytest.raises(ValueError, match="shape"):
+        AxisState(np.zeros(5), np.zeros((1, 6)), np.zeros(6))
+    with pytest.raises(ValueError, match="lag_cycles"):
+        initial_axis_state(RSI_START_Q, -1)
