@@ -10,6 +10,14 @@ same). ``rolled_fraction`` is the share of feasible first plans that needed a ro
 ``feasible_fraction_other_seeds`` repeats the count on fresh hitting states (``--other-seeds``),
 which shows how much a 200-ball fraction varies.
 
+RSI correction window: the planner keeps every stroke within +-90 deg of the ready pose, where
+RSI starts (``PlannerConfig.rsi_start``, ``rsi_window_rad``). ``rsi_window_rejections`` counts
+the first plans rejected for it (their final reason), ``window_violations`` the command samples
+of accepted plans outside it (0 by construction), and a planner without the window
+(``rsi_start=None``) gives ``feasible_fraction_without_window`` and
+``leaving_window_without_it``: the share of its feasible plans whose commands leave the window
+(strokes the controller would have refused).
+
 Lead time (choose, documented): the paper's robot starts moving on early predictions. A ball's
 lead is its flight time from the launch (the serve, the opponent's stroke, the machine; the
 scenario's ``hit_time``) less ``--prediction-delay`` (0.10 s: about 15 frames at 150 fps for the
@@ -136,7 +144,13 @@ def run(args: argparse.Namespace) -> dict:
     pos_err, ang_err, vel_err = [0.0], [0.0], [0.0]
     violations = collisions = 0
     feasible, replan, reasons, replan_reasons, leads_used = {}, {}, {}, {}, {}
-    rolled_fraction = {}
+    rolled_fraction, window_rejections = {}, {}
+    window_violations = 0
+    window = planner.config.rsi_window_rad
+
+    def outside_window(q: np.ndarray) -> int:
+        return int(np.sum(np.any(np.abs(q - Q_READY) > window + 1e-9, axis=1)))
+
     for name, (hit, t_flight, actions) in states.items():
         leads = t_flight - args.prediction_delay
         leads_used[name] = [float(np.min(leads)), float(np.median(leads)), float(np.max(leads))]
@@ -152,6 +166,9 @@ def run(args: argparse.Namespace) -> dict:
             if not plan.feasible:
                 key = _reason_key(plan.reason)
                 why[key] = why.get(key, 0) + 1
+                window_rejections[name] = window_rejections.get(name, 0) + plan.reason.startswith(
+                    "outside the RSI correction window"
+                )
             else:
                 times_feasible_ms.append(dt_ms)
                 ok += 1
@@ -162,6 +179,7 @@ def run(args: argparse.Namespace) -> dict:
                 vel_err.append(e[2])
                 q_cmd = plan.trajectory.positions(command_grid(plan, 0.0))
                 violations += limit_violations(q_cmd, CONTROL_PERIOD)
+                window_violations += outside_window(q_cmd)
                 collisions += sum(planner.model.has_collisions(q) for q in q_cmd)
             # Re-planning: early noisy prediction first, the true state 0.3 s before the hit.
             early = StrokeRequest(
@@ -192,8 +210,10 @@ def run(args: argparse.Namespace) -> dict:
             vel_err.append(e[2])
             q_cmd = second.trajectory.positions(command_grid(second, t_re))
             violations += limit_violations(q_cmd, CONTROL_PERIOD)
+            window_violations += outside_window(q_cmd)
             collisions += sum(planner.model.has_collisions(q) for q in q_cmd)
         feasible[name] = ok / len(hit)
+        window_rejections.setdefault(name, 0)
         rolled_fraction[name] = rolled / max(ok, 1)
         replan[name] = ok_re / len(hit)
         reasons[name] = why
@@ -203,6 +223,19 @@ def run(args: argparse.Namespace) -> dict:
         name: feasibility(paper_roll, s, s[1] - args.prediction_delay)[0]
         for name, s in states.items()
     }
+    no_window = StrokePlanner(planner.model, PlannerConfig(rsi_start=None))
+    without_window, leaving = {}, {}
+    for name, (hit, t_flight, actions) in states.items():
+        leads = t_flight - args.prediction_delay
+        ok = out = 0
+        for i in range(len(hit)):
+            request = StrokeRequest(hit[i, :3], hit[i, 3:6], actions[i], leads[i])
+            plan = no_window.plan(request, start, 0.0)
+            if plan.feasible:
+                ok += 1
+                out += outside_window(plan.trajectory.positions(command_grid(plan, 0.0))) > 0
+        without_window[name] = ok / len(hit)
+        leaving[name] = out / max(ok, 1)
     other_seeds = {}
     for seed in args.other_seeds:
         fresh = {name: hitting_states(name, args.balls, seed) for name in SCENARIO_NAMES}
@@ -240,6 +273,11 @@ def run(args: argparse.Namespace) -> dict:
         "rolled_fraction": rolled_fraction,
         "feasible_fraction_paper_roll": feasible_paper_roll,
         "roll_offsets_deg": list(planner.config.roll_offsets_deg),
+        "rsi_window_deg": float(np.rad2deg(window)),
+        "rsi_window_rejections": window_rejections,
+        "window_violations": int(window_violations),
+        "feasible_fraction_without_window": without_window,
+        "leaving_window_without_it": leaving,
         "replan_feasible_fraction": replan,
         "rejection_reasons": reasons,
         "replan_rejection_reasons": replan_reasons,

@@ -5,10 +5,13 @@ All values come from the public ROS-Industrial description of the KR 6 R900 sixx
 public driver uses (KUKA does not publish them). Units are SI: radians, rad/s, rad/s^2, metres.
 
 The forward kinematics here exists only so the RSI driver can fence the racket position without
-depending on the planning stack: it chains the six joint origins and axes of the table in FACTS.md
-from the robot base frame B (the mounting flange of the base, z up) to the A6 flange, then adds a
-fixed racket offset. The planning code has its own (MultibodyPlant) model; the two agree on joint
-zero and sign because the table says "joint angle in the model = controller axis angle, no offsets".
+depending on the planning stack (pydrake): it chains the six joint origins and axes of the table in
+FACTS.md from the robot base frame B (the mounting flange of the base, z up) to the A6 flange, then
+adds the racket mount p_6R of ``ttdrake.kinematics.kr6`` (pydrake-free, the values the URDF/SDF
+weld uses). The planning code has its own (MultibodyPlant) model; the two agree on joint zero and
+sign because the table says "joint angle in the model = controller axis angle, no offsets", and a
+test checks the wrist, flange and racket points against its ``link_5``, ``link_6`` and
+``racket_centre`` frames.
 """
 
 from __future__ import annotations
@@ -16,6 +19,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from ttdrake.kinematics.kr6 import p_6R
 
 NUM_JOINTS = 6
 
@@ -50,9 +55,11 @@ _JOINT_AXES = np.array(
     ]
 )
 
-#: Racket centre in the A6 flange frame F, metres. FACTS.md leaves this open ("*choose*: a racket
-#: head about 15 cm from the flange"); we put it on the flange x axis (the A6 axis direction).
-DEFAULT_P_FR = (0.15, 0.0, 0.0)
+#: Racket centre in the A6 flange frame F (= frame 6 of ``ttdrake.kinematics.kr6``), metres: the
+#: blade centre of the pitched L-bracket mount, p_6R = Ry(25 deg) (0.03, 0, 0.15) m, about
+#: (0.09, 0, 0.123) m, written once in kinematics/kr6.py. (It was (0.15, 0, 0), on the flange
+#: axis, 137 mm from the real blade centre.)
+DEFAULT_P_FR: tuple[float, float, float] = tuple(float(v) for v in p_6R)
 
 
 @dataclass(frozen=True)
@@ -143,7 +150,12 @@ def forward_kinematics(q: np.ndarray, p_FR: tuple[float, float, float] = DEFAULT
 class WorkspaceFence:
     """Axis-aligned box in the robot base frame B (metres) that the wrist, flange and racket centre
     must stay inside. The default box only keeps the arm above its mounting plate and inside its
-    reach; a real cell should use a tighter box that excludes the table and the cameras."""
+    reach; a real cell should use a tighter box that excludes the table and the cameras.
+
+    The default box admits every 4 ms command of the strokes the planner accepts: on 60 seeded
+    draws of each scenario (uniform actions) their points stayed within x_B 0.26 .. 0.79 m,
+    |y_B| <= 0.65 m and z_B 0.45 .. 1.15 m, at least 0.4 m inside every face (a test re-checks
+    serve and ball-machine strokes)."""
 
     p_min: tuple[float, float, float] = (-1.2, -1.2, 0.05)
     p_max: tuple[float, float, float] = (1.2, 1.2, 1.6)

@@ -120,3 +120,71 @@ def test_correction_is_relative_to_the_start_pose() -> None:
     for _ in range(20):
         guard.step(cmd)
     np.testing.assert_allclose(guard.correction, np.deg2rad([0.1, 0, 0, 0, 0, 0]), atol=1e-9)
+
+
+def test_fence_points_are_the_urdf_frames() -> None:
+    """The fence's wrist, flange and racket points (pydrake-free FK) against link_5, link_6 and
+    racket_centre of the robot model, in the base frame B, at random joint angles; the racket
+    point is the pitched mount's blade centre p_6R, and it is a point the fence checks."""
+    from ttdrake.hardware.kr6_limits import DEFAULT_P_FR, forward_kinematics
+    from ttdrake.kinematics.kr6 import Q_READY, p_6R
+    from ttdrake.kinematics.robot import X_TB, build_robot_model
+
+    np.testing.assert_array_equal(DEFAULT_P_FR, p_6R)
+    np.testing.assert_array_equal(WorkspaceFence().p_FR, p_6R)
+    model = build_robot_model()
+    X_BT = X_TB.inverse()
+    rng = np.random.default_rng(8)
+    for q in rng.uniform(KR6_LIMITS.q_min, KR6_LIMITS.q_max, (50, 6)):
+        points = forward_kinematics(q)
+        for key, frame in (("p_BW", "link_5"), ("p_BF", "link_6"), ("p_BR", "racket_centre")):
+            p_B = X_BT.multiply(model.X_TF(q, frame)).translation()
+            np.testing.assert_allclose(points[key], p_B, rtol=0, atol=1e-9)
+    # At the ready pose the racket stands above the flange: a box whose top lies between them
+    # refuses the pose because of the racket point alone.
+    z = {k: p[2] for k, p in forward_kinematics(Q_READY).items()}
+    assert z["p_BR"] > z["p_BF"] + 0.05 and z["p_BR"] > z["p_BW"]
+    top = 0.5 * (z["p_BR"] + max(z["p_BF"], z["p_BW"]))
+    assert not WorkspaceFence(p_max=(1.2, 1.2, top)).contains(Q_READY)
+    assert WorkspaceFence(p_max=(1.2, 1.2, z["p_BR"] + 1e-3)).contains(Q_READY)
+
+
+def test_default_fence_admits_every_command_of_planned_strokes() -> None:
+    """Every 4 ms command of strokes the planner accepts (seeded draws of the serve and the
+    oscillating machine) lies inside the default fence: the guard would not refuse a real
+    stroke. The arm comes within 0.5 m of the box's faces (the check has something to check)."""
+    from ttdrake.hardware.kr6_limits import forward_kinematics
+    from ttdrake.kinematics.kr6 import Q_READY
+    from ttdrake.kinematics.planner import StrokePlanner, StrokeRequest
+    from ttdrake.kinematics.trajectory import JointState
+    from ttdrake.physics.racket import ALPHA_RANGE, BETA_RANGE, SPEED_RANGE
+    from ttdrake.scenarios import make_scenario
+
+    fence = WorkspaceFence()
+    planner = StrokePlanner()
+    start = JointState(Q_READY)
+    lo, hi = np.asarray(fence.p_min), np.asarray(fence.p_max)
+    closest, strokes = np.inf, 0
+    for name in ("serve", "machine_oscillating"):
+        rng = np.random.default_rng(5)
+        balls = make_scenario(name).sample(rng, 8)
+        for state, t_flight in zip(balls.hit_state, balls.hit_time, strict=True):
+            action = [
+                rng.uniform(*ALPHA_RANGE),
+                rng.uniform(*BETA_RANGE),
+                rng.uniform(*SPEED_RANGE),
+            ]
+            request = StrokeRequest(state[:3], state[3:6], np.array(action), t_flight - 0.1)
+            plan = planner.plan(request, start, 0.0)
+            if not plan.feasible:
+                continue
+            strokes += 1
+            traj = plan.trajectory
+            times = traj.t_start + DT * np.arange(int((traj.t_end - traj.t_start) / DT) + 2)
+            for k, q in enumerate(traj.positions(times)):
+                points = np.array(list(forward_kinematics(q).values()))  # wrist, flange, racket
+                margin = float(np.min(np.concatenate([points - lo, hi - points])))
+                assert margin >= 0.0, (name, q)
+                assert k % 25 or fence.contains(q)  # the guard's own test on some of them
+                closest = min(closest, margin)
+    assert strokes >= 14 and 0.0 < closest < 0.5

@@ -426,6 +426,82 @@ def test_blade_roll_search_rescues_strokes_without_changing_the_hit(model):
     assert rescued >= 3
 
 
+def _serve_requests(seed: int, n: int):
+    """n serve hitting states with uniform actions, started 0.10 s after the launch (as
+    benchmarks/planning.py draws them)."""
+    from ttdrake.physics.racket import ALPHA_RANGE, BETA_RANGE, SPEED_RANGE
+    from ttdrake.scenarios import make_scenario
+
+    rng = np.random.default_rng(seed)
+    balls = make_scenario("serve").sample(rng, n)
+    hit, t_flight = np.asarray(balls.hit_state), np.asarray(balls.hit_time)
+    actions = np.stack(
+        [rng.uniform(*ALPHA_RANGE, n), rng.uniform(*BETA_RANGE, n), rng.uniform(*SPEED_RANGE, n)],
+        axis=1,
+    )
+    return [StrokeRequest(hit[i, :3], hit[i, 3:6], actions[i], t_flight[i] - 0.1) for i in range(n)]
+
+
+def _commands(plan) -> np.ndarray:
+    traj = plan.trajectory
+    return traj.positions(
+        traj.t_start + 0.004 * np.arange(int((traj.t_end - traj.t_start) / 0.004) + 2)
+    )
+
+
+def test_rsi_window_rejects_strokes_that_leave_it_and_the_roll_search_finds_others(model):
+    """The controller takes corrections only within +-90 deg of the start pose (Q_READY): a
+    paper-roll plan that leaves the window is rejected naming the joint and its excursion (the
+    number is the segment's exact extremum), the roll search plans it at another roll inside
+    the window, and no accepted plan on 80 seeded serve draws leaves it (without the window,
+    some do)."""
+    import re
+
+    window = np.deg2rad(90.0)
+    paper_free = StrokePlanner(model, PlannerConfig(rsi_start=None, roll_offsets_deg=()))
+    paper = StrokePlanner(model, PlannerConfig(roll_offsets_deg=()))
+    free = StrokePlanner(model, PlannerConfig(rsi_start=None))
+    searching = StrokePlanner(model)
+    start = JointState(Q_READY)
+    pattern = (
+        r"outside the RSI correction window: A(\d) reaches (-?\d+\.\d) deg from the start pose "
+        r"(.+) \(window \+-90 deg\)"
+    )
+    rejected = outside_without = 0
+    for request in _serve_requests(0, 40) + _serve_requests(1, 40):
+        plan = searching.plan(request, start, 0.0)
+        if plan.feasible:
+            q = _commands(plan)
+            assert np.all(np.abs(q - Q_READY) <= window + 1e-9)
+            for seg in plan.trajectory.segments:
+                lo, hi = seg.position_extrema()
+                assert np.all(lo >= Q_READY - window - 1e-9) and np.all(
+                    hi <= Q_READY + window + 1e-9
+                )
+        unbounded = free.plan(request, start, 0.0)
+        if unbounded.feasible and np.any(np.abs(_commands(unbounded) - Q_READY) > window):
+            outside_without += 1
+        base = paper_free.plan(request, start, 0.0)
+        if not base.feasible or np.all(np.abs(_commands(base) - Q_READY) <= window):
+            continue
+        why = paper.plan(request, start, 0.0)
+        assert not why.feasible
+        m = re.fullmatch(pattern, why.reason)
+        assert m, why.reason
+        j, reach = int(m.group(1)) - 1, float(m.group(2))
+        extremes = [
+            np.rad2deg(e[j] - Q_READY[j])
+            for s in base.trajectory.segments
+            for e in s.position_extrema()
+        ]
+        extremes.append(np.rad2deg(base.q_hit[j] - Q_READY[j]))  # "at the hit"
+        assert min(abs(reach - e) for e in extremes) < 0.051 and abs(reach) > 90.0
+        rejected += 1
+        # The roll search either plans it inside the window (checked above) or says why not.
+        assert plan.feasible and plan.roll != 0.0 or "every other blade roll" in plan.reason
+    assert rejected >= 2 and outside_without >= 2
+
+
 def test_planner_config_rejects_bad_values():
     for bad in (
         {"time_scale": 0.0},
@@ -434,6 +510,10 @@ def test_planner_config_rejects_bad_values():
         {"roll_offsets_deg": (0.0,)},
         {"roll_offsets_deg": (float("nan"),)},
         {"roll_offsets_deg": (200.0,)},
+        {"rsi_window_rad": 0.0},
+        {"rsi_window_rad": 4.0},
+        {"rsi_start": (0.0,) * 5},
+        {"rsi_start": (float("nan"),) * 6},
     ):
         with pytest.raises(ValueError):
             PlannerConfig(**bad)

@@ -13,15 +13,27 @@ One ``plan`` call:
    (q_hit, qd_hit, 0) in exactly the time left until the hit,
    follow-through to rest, return to the ready pose;
 4. checks on the 4 ms command grid (the samples the controller receives): joint position,
-   velocity and acceleration limits, and collisions (arm, racket, pedestal, table, net, floor):
-   SceneGraph's verdict on every sample, queried only where the conservative capsule bound of
-   ``ttdrake.kinematics.collision`` cannot prove the sample clear.
+   velocity and acceleration limits, the RSI correction window, and collisions (arm, racket,
+   pedestal, table, net, floor): SceneGraph's verdict on every sample, queried only where the
+   conservative capsule bound of ``ttdrake.kinematics.collision`` cannot prove the sample clear.
+
+The RSI correction window (FACTS.md, "KUKA RSI"): the controller accepts axis corrections only
+within +-``PlannerConfig.rsi_window_rad`` (90 deg) of the pose RSI started from
+(``PlannerConfig.rsi_start``, the ready pose: the KRL program moves there before RSI_ON), and its
+monitor ends RSI beyond it; the PC-side guard clamps to it. So it is a planning constraint like
+the joint limits: the hit configuration, every segment's exact position extrema (the arm may not
+leave the window between two commands either) and every 4 ms command must stay inside it.
 
 Where the paper's blade roll (its gamma rule) fails any step, steps 1-4 are repeated with the
 blade rolled about its face normal by each of ``PlannerConfig.roll_offsets_deg`` in turn, and the
 first stroke that passes is taken (``StrokePlan.roll``). The roll moves the flange on a circle
 about the blade centre, so the wrist, the arm's configuration and the time the hit needs change,
 while the normal, the contact point and the racket velocity, and so the ball's bounce, do not.
+
+``screen_hit`` runs the steps up to the hit only (IK, hit velocity, the segment to the hit and
+its extrema, over the same roll search): a necessary condition for a plan, and cheaper, for
+searches over actions (``ttdrake.kinematics.executable``). The planner remembers its last IK
+solutions: the pose does not depend on the racket speed, so such a search solves each pose once.
 
 A stroke that fails any step is rejected with a reason and no trajectory: the caller keeps the
 previous (checked) trajectory or holds the arm. Re-planning with a refined hit prediction is the
@@ -61,6 +73,7 @@ from ttdrake.physics.racket import ALPHA_RANGE, BETA_RANGE, SPEED_RANGE, racket_
 from ttdrake.physics.table import BALL_RADIUS
 
 CONTROL_PERIOD = 0.004  # s, the RSI interpolation cycle (IPO_FAST)
+_IK_CACHE_SIZE = 128  # (pose, reference) IK results a planner remembers
 
 
 @dataclass(frozen=True)
@@ -139,6 +152,12 @@ class PlannerConfig:
     # the racket velocity are unchanged). Only the blade-edge margin changes, by at most
     # BLADE_HALF_LENGTH - BLADE_HALF_WIDTH = 5 mm. () keeps the paper's roll only.
     roll_offsets_deg: tuple[float, ...] = (15.0, -15.0, 30.0, -30.0, 45.0, -45.0, 60.0, -60.0)
+    # rad, the pose RSI starts from, the centre of the controller's correction window (the KRL
+    # program moves the arm to the ready pose before RSI_ON); None plans without the window.
+    rsi_start: tuple[float, ...] | None = tuple(Q_READY)
+    # rad, half-width of the RSI correction window around ``rsi_start`` (the controller's
+    # per-axis correction limit, commonly +-90 deg; hardware/rsi_guard.py clamps to the same).
+    rsi_window_rad: float = float(np.deg2rad(90.0))
 
     def __post_init__(self):
         if not 0.0 < self.time_scale <= 1.0:
@@ -151,6 +170,12 @@ class PlannerConfig:
                 f"roll_offsets_deg {self.roll_offsets_deg}: each must be finite, nonzero "
                 "(roll 0 is always tried first) and within [-180, 180] deg"
             )
+        if self.rsi_start is not None:
+            start = np.asarray(self.rsi_start, dtype=float)
+            if start.shape != (NUM_JOINTS,) or not np.all(np.isfinite(start)):
+                raise ValueError(f"rsi_start {self.rsi_start} must be 6 finite angles (rad)")
+        if not (np.isfinite(self.rsi_window_rad) and 0.0 < self.rsi_window_rad <= np.pi):
+            raise ValueError(f"rsi_window_rad {self.rsi_window_rad} outside (0, pi] rad")
 
 
 @dataclass
@@ -167,6 +192,19 @@ class StrokePlan:
     t_hit: float = float("nan")  # s, hit time on the (scaled) trajectory clock
     timings_ms: dict[str, float] = field(default_factory=dict)
     roll: float = 0.0  # rad, the blade roll about the normal added to the paper's gamma
+    # A rejection that no racket speed can change: at every roll tried, the pose had no IK
+    # solution or its hit configuration left the RSI window (the pose and the configuration
+    # depend on alpha, beta, the ball and the IK reference only, not on the speed).
+    pose_rejected: bool = False
+
+
+@dataclass(frozen=True)
+class HitScreen:
+    """``StrokePlanner.screen_hit``'s verdict on the part of a stroke up to the hit."""
+
+    passed: bool
+    reason: str  # empty when passed
+    pose_rejected: bool  # see ``StrokePlan.pose_rejected``
 
 
 class StrokePlanner:
@@ -179,6 +217,12 @@ class StrokePlanner:
         self.backend = _make_backend(self.config.trajectory_backend)
         self.screen = CollisionScreen(self.model)
         self.q_ready = np.asarray(self.config.q_ready, dtype=float)
+        # The RSI correction window's centre (rad), or None; an attribute like ``q_ready`` so
+        # that a scan of ready poses can move both (RSI starts at the ready pose).
+        self.rsi_start = (
+            None if self.config.rsi_start is None else np.asarray(self.config.rsi_start, float)
+        )
+        self._ik_cache: dict[tuple, tuple[np.ndarray | None, str]] = {}
 
     def plan(
         self,
@@ -191,6 +235,36 @@ class StrokePlanner:
 
         ``q_guess`` (rad) warm-starts IK, typically the previous hit configuration.
         """
+        return self._search(request, start, t_now, q_guess, hit_only=False)
+
+    def screen_hit(
+        self,
+        request: StrokeRequest,
+        start: JointState,
+        t_now: float,
+        q_guess: np.ndarray | None = None,
+    ) -> HitScreen:
+        """The part of ``plan`` up to the hit, over the same roll search: passed if some roll
+        passes the action bounds, IK, the hit velocity, the segment to the hit in the time left
+        and that segment's position extrema (joint limits, RSI window), else the reason.
+
+        A necessary condition (``plan`` feasible implies ``screen_hit`` empty: the same steps in
+        the same order), not a sufficient one (the follow-through, the return and the 4 ms
+        checks are skipped), and cheaper: a search over actions (``ttdrake.kinematics.
+        executable``) screens with it and plans fully only at the end.
+        """
+        plan = self._search(request, start, t_now, q_guess, hit_only=True)
+        return HitScreen(plan.feasible, plan.reason, plan.pose_rejected)
+
+    def _search(
+        self,
+        request: StrokeRequest,
+        start: JointState,
+        t_now: float,
+        q_guess: np.ndarray | None,
+        hit_only: bool,
+    ) -> StrokePlan:
+        """``plan`` (or, ``hit_only``, its steps up to the hit) over the roll search."""
         cfg = self.config
         timings: dict[str, float] = {}
         t0 = time.perf_counter()
@@ -212,12 +286,17 @@ class StrokePlanner:
 
         rolls = [0.0] + [float(np.deg2rad(r)) for r in cfg.roll_offsets_deg]
         first: StrokePlan | None = None
+        pose_rejected = True
         for roll in rolls:
-            plan = self._plan_with_roll(request, roll, start, t_now, q_guess, lead, timings)
+            plan = self._plan_with_roll(
+                request, roll, start, t_now, q_guess, lead, timings, hit_only
+            )
             if plan.feasible:
                 timings["total"] = 1e3 * (time.perf_counter() - t0)
                 return plan
             first = plan if first is None else first
+            pose_rejected &= plan.pose_rejected
+        first.pose_rejected = pose_rejected
         if len(rolls) > 1:
             tried = ", ".join(f"{np.rad2deg(r):.0f}" for r in rolls[1:])
             first.reason += f" (and at every other blade roll tried: {tried} deg)"
@@ -233,8 +312,13 @@ class StrokePlanner:
         q_guess: np.ndarray | None,
         lead: float,
         timings: dict[str, float],
+        hit_only: bool = False,
     ) -> StrokePlan:
-        """``plan`` for one blade roll about the normal (rad); accumulates ``timings`` (ms)."""
+        """``plan`` for one blade roll about the normal (rad); accumulates ``timings`` (ms).
+
+        ``hit_only`` stops after the segment to the hit: a passing result is marked feasible
+        but carries no trajectory (``screen_hit``'s use only).
+        """
         cfg = self.config
 
         def reject(reason: str, **kw) -> StrokePlan:
@@ -243,19 +327,13 @@ class StrokePlanner:
         t0 = time.perf_counter()
         target = racket_target(request, roll)
         q_ref = start.q if q_guess is None else q_guess
-        if roll == 0.0 or cfg.ik_polish:
-            ik = self.ik.solve(target.X_TR, q_ref, cfg.ik_polish)
-            q_hit, why = ik.q, "" if ik.success else ik.reason
-        else:
-            # Rolled blades: the closed form only (unless ``ik_polish``). It is complete (every
-            # branch, every turn of A4 and A6), so Drake's solver would only spend its iteration
-            # limit proving that there is no solution.
-            q_hit = self.ik.closed_form(target.X_TR, q_ref)
-            why = "" if q_hit is not None else "no closed-form solution inside the limits"
+        q_hit, why = self._hit_configuration(target.X_TR, np.asarray(q_ref, float), roll == 0.0)
         t_ik = time.perf_counter()
         timings["ik"] = timings.get("ik", 0.0) + 1e3 * (t_ik - t0)
         if why:
-            return reject(f"unreachable: {why}", target=target)
+            return reject(f"unreachable: {why}", target=target, pose_rejected=True)
+        if why := self._outside_window(q_hit, q_hit, "at the hit"):
+            return reject(why, target=target, q_hit=q_hit, pose_rejected=True)
         n_T = target.X_TR.rotation().matrix()[:, 0]
         qd_hit, spin = hit_joint_velocity_with_normal_spin(
             self.model, q_hit, target.V_TR, n_T, cfg.max_normal_spin
@@ -265,7 +343,10 @@ class StrokePlanner:
         if np.any(over > 0.98):
             j = int(np.argmax(over))
             return reject(
-                f"hit velocity of A{j + 1} {qd_hit[j]:.2f} rad/s over its limit", target=target
+                f"hit velocity of A{j + 1} {qd_hit[j]:.2f} rad/s over its limit",
+                target=target,
+                q_hit=q_hit,
+                qd_hit=qd_hit,
             )
 
         try:
@@ -289,18 +370,26 @@ class StrokePlanner:
         # Each segment's exact position extrema, checked as soon as it exists (cheaper than
         # building the rest). Stricter than the 4 ms samples below: the arm may not leave its
         # range between two commands either.
-        if why := _outside_limits(segments[0], "on the way to the hit"):
+        if why := self._outside_segment(segments[0], "on the way to the hit"):
             return reject(why, target=target, q_hit=q_hit, qd_hit=qd_hit)
+        if hit_only:
+            return StrokePlan(True, "", request, None, target, q_hit, qd_hit, roll=roll)
         try:
             if cfg.follow_through:
-                segments.append(self.backend.to_rest(JointState(q_hit, qd_hit)))
-                if why := _outside_limits(segments[-1], "in the follow-through"):
-                    return reject(why, target=target, q_hit=q_hit, qd_hit=qd_hit)
-                q_rest = segments[-1].end.q
+                q_rest = q_hit
+                # A hit at rest (speed 0 and no spin) has nothing to brake (and Ruckig's
+                # velocity interface from rest trips the spline copy's continuity check).
+                if np.any(qd_hit != 0.0):
+                    segments.append(self.backend.to_rest(JointState(q_hit, qd_hit)))
+                    if why := self._outside_segment(segments[-1], "in the follow-through"):
+                        return reject(why, target=target, q_hit=q_hit, qd_hit=qd_hit)
+                    q_rest = segments[-1].end.q
                 if cfg.return_to_ready:
                     segments.append(
                         self.backend.to_state(JointState(q_rest), JointState(self.q_ready))
                     )
+                    if why := self._outside_segment(segments[-1], "on the way back"):
+                        return reject(why, target=target, q_hit=q_hit, qd_hit=qd_hit)
         except TrajectoryError as err:
             return reject(f"no follow-through: {err}", target=target, q_hit=q_hit)
         trajectory = JointTrajectory(t_now, segments, cfg.time_scale)
@@ -346,6 +435,8 @@ class StrokePlanner:
         if np.any(slopes > QD_MAX):
             k, j = np.argwhere(slopes > QD_MAX)[0]
             return f"command step of A{j + 1} over its velocity limit at t = {times[k]:.3f} s"
+        if why := self._outside_window(q.min(axis=0), q.max(axis=0), "on the 4 ms commands"):
+            return why
         if self.config.check_collisions:
             return self._check_collisions(times, q)
         return ""
@@ -359,10 +450,62 @@ class StrokePlanner:
                 return f"collision {names} at t = {times[k]:.3f} s"
         return ""
 
+    def _hit_configuration(
+        self, X_TR: RigidTransform, q_ref: np.ndarray, paper_roll: bool
+    ) -> tuple[np.ndarray | None, str]:
+        """IK for the racket pose X_TR near q_ref (rad): (q_hit, "") or (None or q, why).
 
-def _outside_limits(segment: JerkSpline, where: str) -> str:
-    """Empty if the segment stays inside the position limits everywhere, else why."""
-    lo, hi = segment.position_extrema()
+        Remembered for the last ``_IK_CACHE_SIZE`` (pose, reference) pairs: the pose does not
+        depend on the racket speed, so a search over speeds (``ttdrake.kinematics.executable``)
+        solves each pose once. The result is the same as solving again (a pure function).
+        """
+        cfg = self.config
+        use_solver = paper_roll or cfg.ik_polish
+        key = (X_TR.GetAsMatrix34().tobytes(), q_ref.tobytes(), use_solver)
+        if key not in self._ik_cache:
+            if use_solver:
+                ik = self.ik.solve(X_TR, q_ref, cfg.ik_polish)
+                q_hit, why = ik.q, "" if ik.success else ik.reason
+            else:
+                # Rolled blades: the closed form only (unless ``ik_polish``). It is complete
+                # (every branch, every turn of A4 and A6), so Drake's solver would only spend
+                # its iteration limit proving that there is no solution.
+                q_hit = self.ik.closed_form(X_TR, q_ref)
+                why = "" if q_hit is not None else "no closed-form solution inside the limits"
+            if len(self._ik_cache) >= _IK_CACHE_SIZE:
+                self._ik_cache.pop(next(iter(self._ik_cache)))  # the oldest entry
+            self._ik_cache[key] = (q_hit, why)
+        q_hit, why = self._ik_cache[key]
+        return (None if q_hit is None else q_hit.copy()), why
+
+    def _outside_segment(self, segment: JerkSpline, where: str) -> str:
+        """Empty if the segment's exact position extrema are inside the joint limits and the
+        RSI correction window, else why."""
+        lo, hi = segment.position_extrema()
+        return _outside_limits(lo, hi, where) or self._outside_window(lo, hi, where)
+
+    def _outside_window(self, lo: np.ndarray, hi: np.ndarray, where: str) -> str:
+        """Empty if joint angles between ``lo`` and ``hi`` (rad, per joint) stay within the RSI
+        correction window, else why (naming the joint furthest outside and its excursion)."""
+        if self.rsi_start is None:
+            return ""
+        w = self.config.rsi_window_rad
+        below = self.rsi_start - w - lo
+        above = hi - (self.rsi_start + w)
+        excess = np.maximum(below, above)
+        if np.all(excess <= 1e-9):
+            return ""
+        j = int(np.argmax(excess))
+        offset = (lo[j] if below[j] >= above[j] else hi[j]) - self.rsi_start[j]
+        return (
+            f"outside the RSI correction window: A{j + 1} reaches {np.rad2deg(offset):.1f} deg "
+            f"from the start pose {where} (window +-{np.rad2deg(w):.0f} deg)"
+        )
+
+
+def _outside_limits(lo: np.ndarray, hi: np.ndarray, where: str) -> str:
+    """Empty if joint angles between ``lo`` and ``hi`` (rad, per joint; a segment's exact
+    extrema) stay inside the position limits, else why."""
     bad = (lo < Q_MIN - 1e-9) | (hi > Q_MAX + 1e-9)
     if not np.any(bad):
         return ""
@@ -390,6 +533,7 @@ def limit_violations(q: np.ndarray, dt: float) -> int:
 
 __all__ = [
     "CONTROL_PERIOD",
+    "HitScreen",
     "NUM_JOINTS",
     "PlannerConfig",
     "RacketTarget",

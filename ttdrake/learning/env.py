@@ -27,11 +27,20 @@ The paper's reward in SI units: -|g_d - g_a| - 0.07 h (metres), with g_a where t
 first crosses the table-surface plane (a ball in the net lands at the net; a missed ball where it
 crosses behind the robot) and h its height halfway to the goal.
 
+## Executable strokes (``EnvConfig.executable``, off by default)
+The robot executes only what its stroke planner accepts. With ``executable=True`` every stroke is
+planned as the closed loop's first plan (from the ready pose, ``plan_lead_s`` before the hit,
+capped by the ball's flight time); a rejected action is replaced by the nearest one the planner
+accepts (``ttdrake.kinematics.executable``), and a ball for which none is accepted is lost: the
+arm does not strike and the ball flies on as a miss (``ttdrake.learning.problem``). Off, the
+action is executed unchecked, as in the paper's simulation (and the existing benchmarks).
+
 ## Episode end
 Always terminated after one step. ``info`` holds the reward parameters (``landing``, ``height``),
-``goal_error`` (m), the flags ``hit``, ``returned``, ``net``, the ``true_state`` and the
-commanded action in physical units (``executed_action``; the robot profile's execution errors
-act on the racket on top of it).
+``goal_error`` (m), the flags ``hit``, ``returned``, ``net``, the ``true_state``, the commanded
+action in physical units (``executed_action``: the planner's accepted action with
+``executable``; the robot profile's execution errors act on the racket on top of it) and
+``accepted`` (False for a lost ball; always True without ``executable``).
 """
 
 from __future__ import annotations
@@ -42,7 +51,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from ttdrake.learning.problem import Episodes, OneStepProblem
+from ttdrake.learning.problem import DEFAULT_PLAN_LEAD_S, Episodes, OneStepProblem
 from ttdrake.physics.config import PhysicsConfig
 
 
@@ -54,6 +63,13 @@ class EnvConfig:
     bounce: str = "paper"  # bounce model: "paper" or "realistic"
     noise: str = "none"  # noise profile: "none" or "robot"
     step: float = 1e-3  # s, RK4 step of the physics
+    # Plan each stroke and execute what the planner accepts; a ball with no feasible action is
+    # lost (see the module docstring). Off: the paper's unchecked strokes.
+    executable: bool = False
+    # s, time before the hit at which the closed loop's first plan starts from the ready pose
+    # (capped by the ball's flight time): a parameter to set from the closed loop's measurement
+    # of when its first usable hit prediction arrives. Used only with ``executable``.
+    plan_lead_s: float = DEFAULT_PLAN_LEAD_S
 
 
 def make_problem(config: EnvConfig) -> OneStepProblem:
@@ -67,6 +83,8 @@ def make_problem(config: EnvConfig) -> OneStepProblem:
         scenario=make_scenario(config.scenario, physics=config.bounce),
         physics=physics,
         noise=None if noise.is_zero else noise,
+        executable=config.executable,
+        plan_lead_s=config.plan_lead_s,
     )
 
 
@@ -114,6 +132,7 @@ class TableTennisEnv(gym.Env):
             "net": bool(res.net[0]),
             "true_state": ep.true_state[0].copy(),
             "executed_action": res.executed_action[0].copy(),
+            "accepted": bool(res.accepted[0]),
         }
         obs = np.clip(ep.observation()[0], -10.0, 10.0).astype(np.float32)
         self._episode = None

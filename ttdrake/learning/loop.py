@@ -62,7 +62,11 @@ def run_learning(
         action = agent.act(ep.observed_state[0], ep.goal[0])
         predicted = agent.predict(ep.observed_state[0], action)[0]
         res = problem.execute(ep, action_to_normalised(action)[None], rng)
-        agent.observe(ep.observed_state[0], ep.goal[0], action, res.reward_params[0])
+        # the action the arm executed (the nearest executable one where the planner refused the
+        # request, with ``EnvConfig.executable``), which is the one the outcome belongs to
+        agent.observe(
+            ep.observed_state[0], ep.goal[0], res.executed_action[0], res.reward_params[0]
+        )
         agent.train()
         hist.goal_error.append(float(res.goal_error[0]))
         hist.reward.append(float(res.reward[0]))

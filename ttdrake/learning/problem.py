@@ -5,6 +5,17 @@ the (possibly noisy) hitting state and the goal and picks an action (alpha, beta
 the physics executes the (possibly perturbed) stroke on the true ball; the outcome gives the
 reward parameters (landing point, height h). Both the gymnasium environment and the learning
 loops use this class, so they share one physics path.
+
+Executable strokes (``executable=True``): the robot can only execute what its planner accepts,
+and a rejected stroke is a lost ball (ARCHITECTURE.md, the closed loop). Each episode's stroke is
+then planned as the closed loop's first plan: from the ready pose at rest (``Q_READY``, where RSI
+starts), ``min(plan_lead_s, hit_time)`` before the hit (``hit_time``: the ball's flight from its
+launch), at the observed ball, with ``ttdrake.kinematics.executable.nearest_executable``. The
+physics executes the action the planner accepted (the request, or the nearest feasible one:
+``Results.executed_action``). Where no action is accepted (``Results.accepted`` False) the arm
+does not strike: the ball flies on past the hitting plane as a miss does (see ``execute``).
+The planner (a Drake model, not picklable) is built on first use, once per problem, and left
+out of copies and pickles (rebuilt there on first use).
 """
 
 from __future__ import annotations
@@ -13,9 +24,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ttdrake.learning.reward import goal_error, reward
+from ttdrake.learning.reward import finite_landing, goal_error, reward
 from ttdrake.physics.config import PhysicsConfig
-from ttdrake.physics.racket import ALPHA_RANGE, BETA_RANGE, SPEED_RANGE
+from ttdrake.physics.racket import ALPHA_RANGE, BETA_RANGE, SPEED_RANGE, racket_state_at_hit
 from ttdrake.physics.stroke import stroke_outcome, stroke_outcome_from_action
 from ttdrake.scenarios.noise import NoiseProfile, apply_estimation_noise, executed_racket_state
 
@@ -27,6 +38,12 @@ STATE_CENTRE = np.array([-0.2, 0.0, 0.25, -4.0, 0.0, 0.0, 0.0, 0.0, 0.0])
 STATE_SCALE = np.array([0.05, 0.4, 0.15, 1.5, 0.8, 1.5, 60.0, 60.0, 60.0])
 GOAL_CENTRE = np.array([2.2, 0.0])
 GOAL_SCALE = np.array([0.3, 0.4])
+
+# s, OneStepProblem.plan_lead_s until the closed loop measures it: shorter than the planning
+# benchmark's leads for serves (flight time less a 0.10 s prediction delay: 0.53 to 0.79 s), a
+# margin for a later first prediction and the planning latency.
+DEFAULT_PLAN_LEAD_S = 0.45
+LOST_BALL_OFFSET = 10.0  # m, a lost ball's racket stands this far to the side (y_T): a miss
 
 
 def action_to_physical(a: np.ndarray) -> np.ndarray:
@@ -56,6 +73,7 @@ class Episodes:
     true_state: np.ndarray  # (N, 9) the ball's real hitting state (frame T)
     observed_state: np.ndarray  # (N, 9) what the agent is told (estimation noise applied)
     goal: np.ndarray  # (N, 2) desired landing point, m
+    hit_time: np.ndarray | None = None  # (N,) s from the ball's launch to the hitting plane
 
     def observation(self) -> np.ndarray:
         """Scaled observation (N, 11): hitting state, then goal."""
@@ -73,7 +91,11 @@ class Results:
     hit: np.ndarray  # (N,) bool
     returned: np.ndarray  # (N,) bool, landed on the opponent's half
     net: np.ndarray  # (N,) bool
-    executed_action: np.ndarray  # (N, 3) physical action as commanded
+    executed_action: np.ndarray  # (N, 3) physical action as commanded (see ``accepted``)
+    # (N,) bool: the stroke was executed. Always True without ``OneStepProblem.executable``;
+    # with it, False where the planner accepted no action (a lost ball: executed_action is then
+    # the requested action, which nothing executed).
+    accepted: np.ndarray | None = None
 
     @property
     def reward_params(self) -> np.ndarray:
@@ -88,6 +110,32 @@ class OneStepProblem:
     scenario: object  # a ttdrake.scenarios Scenario
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
     noise: NoiseProfile | None = None  # estimation and execution noise; None for none
+    # Plan every stroke and execute what the planner accepts (see the module docstring).
+    executable: bool = False
+    # s, how long before the hit the closed loop's first plan starts from the ready pose (the
+    # ball's flight time caps it); set it from the closed loop's measurement of when its first
+    # hit prediction arrives (DEFAULT_PLAN_LEAD_S until then).
+    plan_lead_s: float = DEFAULT_PLAN_LEAD_S
+    _planner: object = field(default=None, init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.plan_lead_s) and self.plan_lead_s > 0.0):
+            raise ValueError(f"plan_lead_s must be finite and > 0 s, got {self.plan_lead_s!r}")
+
+    def __getstate__(self) -> dict:
+        # The planner holds a Drake diagram (not picklable): copies rebuild it on first use.
+        state = self.__dict__.copy()
+        state["_planner"] = None
+        return state
+
+    @property
+    def planner(self):
+        """The problem's StrokePlanner (default configuration), built on first use."""
+        if self._planner is None:
+            from ttdrake.kinematics.planner import StrokePlanner  # pydrake: only when planning
+
+            self._planner = StrokePlanner()
+        return self._planner
 
     def sample(self, rng: np.random.Generator, n: int, start_index: int = 0) -> Episodes:
         balls = self.scenario.sample(rng, n, start_index)
@@ -99,6 +147,7 @@ class OneStepProblem:
             true_state=balls.hit_state,
             observed_state=observed,
             goal=balls.goal,
+            hit_time=np.asarray(balls.hit_time, dtype=float),
         )
 
     def execute(self, episodes: Episodes, action: np.ndarray, rng: np.random.Generator) -> Results:
@@ -108,15 +157,35 @@ class OneStepProblem:
         net, a ball the blade missed lands where it crosses the table plane behind the robot, so
         the critic learns them as the large errors they are. A ball that never lands within the
         flight timeout is given a landing point 1 m beyond the goal (its benchmark error).
+
+        With ``executable``, the planner's accepted action is executed (see the module
+        docstring). A lost ball (no action accepted) is a miss with no racket at all: the true
+        ball flies on undisturbed from its hitting state (a resting racket 10 m to the side,
+        whose plane the ball crosses at once outside the blade: the physics' miss), so its reward
+        parameters are those of any miss: the point where it crosses the table-surface plane
+        behind the robot (or 1 m beyond the goal if it never does) and h its highest point;
+        ``hit`` and ``returned`` are False. The execution-noise draws are made for every episode
+        either way, so the generator's stream does not depend on the planner's verdicts.
         """
         action = np.asarray(action, dtype=float).reshape(-1, 3)
         if not np.isfinite(action).all():
             raise ValueError("action has a non-finite entry (NaN or inf)")
         physical = action_to_physical(action)
         goal = episodes.goal
-        if self.noise is None:
+        accepted = np.ones(len(physical), dtype=bool)
+        if self.executable:
+            physical, accepted = self.plan_strokes(episodes, physical)
+        if self.noise is None and accepted.all():
             out = stroke_outcome_from_action(
                 episodes.true_state, physical, goal[:, 0], self.physics
+            )
+            return self._results(out, goal, physical, accepted)
+        if self.noise is None:
+            p_TR, R_TR, v_TR = racket_state_at_hit(
+                episodes.true_state[:, :3],
+                episodes.true_state[:, 3:6],
+                physical,
+                self.physics.ball_radius,
             )
         else:
             # The arm aims at the observed ball and executes the action with its own errors.
@@ -128,13 +197,23 @@ class OneStepProblem:
                 self.physics.ball_radius,
                 observed_state=episodes.observed_state,
             )
-            out = stroke_outcome(episodes.true_state, p_TR, R_TR, v_TR, goal[:, 0], self.physics)
-        landing = out.landing_point
-        never = np.isnan(landing[:, 0])
-        if never.any():
-            # Keep the critic's targets finite: a ball that never lands is put NEVER error away.
-            landing = landing.copy()
-            landing[never] = goal[never] + np.array([1.0, 0.0])
+        if not accepted.all():
+            lost = ~accepted
+            p_TR, R_TR, v_TR = p_TR.copy(), R_TR.copy(), v_TR.copy()
+            # A resting racket facing +x_T whose plane touches the ball now, its centre far to
+            # the side: the ball crosses the plane at once, outside the blade (a miss), and
+            # flies on undisturbed.
+            offset = np.array([-self.physics.ball_radius, LOST_BALL_OFFSET, 0.0])
+            p_TR[lost] = episodes.true_state[lost, :3] + offset
+            R_TR[lost] = np.eye(3)
+            v_TR[lost] = 0.0
+        out = stroke_outcome(episodes.true_state, p_TR, R_TR, v_TR, goal[:, 0], self.physics)
+        return self._results(out, goal, physical, accepted)
+
+    @staticmethod
+    def _results(out, goal: np.ndarray, physical: np.ndarray, accepted: np.ndarray) -> Results:
+        """Results from a StrokeOutcome (a never-landing ball put 1 m beyond its goal)."""
+        landing = finite_landing(out.landing_point, goal)
         return Results(
             landing=landing,
             height=out.height,
@@ -144,4 +223,31 @@ class OneStepProblem:
             returned=out.returned,
             net=out.net,
             executed_action=physical,
+            accepted=accepted,
         )
+
+    def plan_strokes(
+        self, episodes: Episodes, physical: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Plan each episode's stroke for the physical actions (N, 3): (executed actions (N, 3),
+        accepted (N,) bool). The closed loop's first plan: from the ready pose at rest,
+        ``min(plan_lead_s, hit_time)`` before the hit, aimed at the observed ball."""
+        from ttdrake.kinematics.executable import nearest_executable
+        from ttdrake.kinematics.planner import StrokeRequest
+        from ttdrake.kinematics.robot import Q_READY
+        from ttdrake.kinematics.trajectory import JointState
+
+        if episodes.hit_time is None:
+            raise ValueError("executable strokes need the episodes' hit_time (use sample())")
+        executed = physical.copy()
+        accepted = np.zeros(len(physical), dtype=bool)
+        start = JointState(Q_READY)
+        for i, state in enumerate(episodes.observed_state):
+            t_hit = float(episodes.hit_time[i])
+            request = StrokeRequest(state[:3], state[3:6], physical[i], t_hit)
+            t_now = t_hit - min(self.plan_lead_s, t_hit)
+            plan = nearest_executable(self.planner, request, start, t_now)
+            accepted[i] = plan.feasible
+            if plan.feasible:
+                executed[i] = plan.request.action
+        return executed, accepted

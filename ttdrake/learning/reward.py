@@ -28,3 +28,14 @@ def goal_error(landing: np.ndarray, goal: np.ndarray) -> np.ndarray:
     """
     d = np.linalg.norm(np.asarray(goal, dtype=float) - np.asarray(landing, dtype=float), axis=-1)
     return np.where(np.isnan(d), NEVER_LANDED_ERROR, d)
+
+
+def finite_landing(landing: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """The landing point as the critic's target: where the ball never landed (NaN) it is put
+    NEVER_LANDED_ERROR beyond the goal along x_T, so the targets stay finite and the distance to
+    the goal is the benchmark's error for such a ball. Arrays (..., 2), metres."""
+    landing = np.array(landing, dtype=float)
+    goal = np.broadcast_to(np.asarray(goal, dtype=float), landing.shape)
+    never = np.isnan(landing).any(axis=-1)
+    landing[never] = goal[never] + np.array([NEVER_LANDED_ERROR, 0.0])
+    return landing
