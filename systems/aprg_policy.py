@@ -1,4 +1,4 @@
-"""AprgPolicy: the APRG agent as a Drake system, evaluated once per new hit prediction.
+"""AprgPolicy: the APRG agent as a Drake system, evaluated when the hit prediction has changed.
 
 Ports
 - input ``hit_prediction`` (18): the layout of ``HitPredictorSystem``'s ``hit_state`` output,
@@ -10,14 +10,37 @@ Ports
 - output ``action`` (3): alpha, beta, speed of the current stroke (NaN before the first).
 
 At each periodic tick (``period``, the camera rate by default) the system compares the hit
-prediction with the one it last acted on (kept in its state); only a new, valid prediction runs
-the agent (actor, then APRG's post-optimisation). The agent itself is an abstract *parameter*
-of the context: ``set_agent(context, agent)`` swaps in new weights between strokes, as the
-learner does after training. With ``explore`` the warm-up and exploration noise of the agent are
-drawn from a generator kept in the context's abstract state (seeded by ``seed``).
+prediction with the one it last acted on (kept in its state) and runs the agent (actor, then
+APRG's post-optimisation) when the :class:`DecisionRule` says the new prediction is worth a new
+decision. The default rule decides on every new, valid prediction. A real-time rule decides
+only when the prediction has moved by more than its own uncertainty (a refinement within the
+noise would only make the arm chase noise), not while the previous decision is still being
+worked on (``min_interval_s``: the decision worker is one thread) and not in the last moments
+before the hit (``stop_before_hit_s``: the arm is committed then). Shortly before the hit
+(``hold_action_s``) a decision keeps the action in force and only re-aims it at the refined
+hitting state: the arm is then deep in its swing, able to shift the racket by centimetres but
+not to take up a new racket speed and face.
+
+Every decision is appended to the context's decision log (:class:`Decision`: time, the
+prediction, the goal and the action), which the episode monitor reads to tell which prediction
+the executed stroke came from; ``clear_decisions`` empties it between balls.
+
+The agent itself is an abstract *parameter* of the context: ``set_agent(context, agent)`` swaps
+in new weights between strokes, as the learner does after training. With ``explore`` the warm-up
+and exploration noise of the agent are drawn from a generator kept in the context's abstract
+state (seeded by ``seed``), once per ball: every decision about one ball uses the same draws
+(a refined prediction refines the same exploratory stroke instead of drawing a new one, which
+would make the arm chase random actions); ``clear_decisions`` starts the next ball's. With a
+``meter`` (``ttdrake.systems.cpu_meter.CpuMeter``), the thread
+CPU time of every tick's check and of every decision is recorded.
 """
 
 from __future__ import annotations
+
+import copy
+import math
+import time
+from dataclasses import dataclass
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -29,6 +52,74 @@ HIT_PREDICTION_SIZE = 18
 STROKE_SIZE = 10
 
 
+@dataclass(frozen=True)
+class DecisionRule:
+    """When a new hit prediction runs the agent (s, m, m/s)."""
+
+    #: re-decide only when some component of the prediction (hit time, hit position, hit
+    #: velocity) moved by more than this many of its standard deviations (0: on any change)
+    change_sigma: float = 0.0
+    min_interval_s: float = 0.0  #: no new decision sooner than this after the last one (s)
+    stop_before_hit_s: float = 0.0  #: no new decision this close to the predicted hit (s)
+    #: this close to the hit a new decision keeps the action in force and only re-aims it at the
+    #: refined hitting state (s): the arm is deep in its swing and can still shift the racket by
+    #: centimetres, not change its speed and face (0: always run the agent)
+    hold_action_s: float = 0.0
+    #: floors of the standard deviations in the change test (s, m, m/s): a converged
+    #: prediction's tiny sigma must not turn every rounding change into a decision
+    sigma_floor: tuple[float, float, float] = (5e-4, 1e-3, 0.01)
+
+    def __post_init__(self) -> None:
+        for name in ("change_sigma", "min_interval_s", "stop_before_hit_s", "hold_action_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"DecisionRule.{name} must be finite and >= 0, got {value!r}")
+
+    def worth_deciding(self, t: float, pred: np.ndarray, last: np.ndarray, t_last: float) -> bool:
+        """Whether prediction ``pred`` (18) at time ``t`` (s) asks for a new decision, given the
+        one acted on last (``last``, NaN before the first) and when that was (``t_last``)."""
+        if pred[0] < 0.5 or np.array_equal(pred, last):
+            return False
+        if pred[1] - t < self.stop_before_hit_s:
+            return False
+        if not np.isfinite(last).all() or last[0] < 0.5:
+            return True  # the first prediction of a ball
+        if t - t_last < self.min_interval_s - 1e-9:
+            return False
+        if self.change_sigma == 0.0:
+            return True
+        ft, fp, fv = self.sigma_floor
+        sigma = np.concatenate(
+            [[max(pred[11], ft)], np.maximum(pred[12:15], fp), np.maximum(pred[15:18], fv)]
+        )
+        change = np.abs(np.concatenate([[pred[1] - last[1]], pred[2:8] - last[2:8]])) / sigma
+        return bool(np.any(change > self.change_sigma))
+
+
+@dataclass(frozen=True)
+class Decision:
+    """One run of the agent (SI units, frame T)."""
+
+    t: float  #: when it ran (s)
+    prediction: np.ndarray  #: the hit prediction it acted on (18)
+    goal: np.ndarray  #: (2,) m
+    action: np.ndarray  #: (3,) alpha rad, beta rad, speed m/s
+    cpu_s: float  #: thread CPU time of the decision (s)
+
+    def __deepcopy__(self, memo) -> Decision:
+        return self  # immutable once made: Drake's state copies may share it
+
+    @property
+    def hit_state(self) -> np.ndarray:
+        """The predicted hitting state the action was chosen for (9)."""
+        return self.prediction[2:11]
+
+    @property
+    def stroke(self) -> np.ndarray:
+        """The stroke request it produced (10)."""
+        return np.concatenate([self.prediction[2:8], self.action, [self.prediction[1]]])
+
+
 class AprgPolicy(LeafSystem):
     """See the module docstring."""
 
@@ -38,20 +129,30 @@ class AprgPolicy(LeafSystem):
         period: float = 1.0 / 150.0,
         explore: bool = False,
         seed: int = 0,
+        rule: DecisionRule | None = None,
+        meter=None,
     ) -> None:
         super().__init__()
         if not (np.isfinite(period) and period > 0.0):
             raise ValueError(f"AprgPolicy period must be > 0, got {period!r}")
         self._explore = bool(explore)
         self._seed = int(seed)
+        self._rule = rule or DecisionRule()
+        self._meter = meter
         self._prediction = self.DeclareVectorInputPort("hit_prediction", HIT_PREDICTION_SIZE)
         self._goal = self.DeclareVectorInputPort("goal", 2)
         self._agent_index = self.DeclareAbstractParameter(AbstractValue.Make(agent))
-        # State: [last prediction acted on (18), stroke (10), action (3), evaluations (1)].
-        x0 = np.full(HIT_PREDICTION_SIZE + STROKE_SIZE + 4, np.nan)
+        # State: [last prediction acted on (18), stroke (10), action (3), t of that decision (1),
+        # evaluations (1)].
+        x0 = np.full(HIT_PREDICTION_SIZE + STROKE_SIZE + 5, np.nan)
         x0[-1] = 0.0
         self._x = self.DeclareDiscreteState(x0)
         self._rng_index = self.DeclareAbstractState(
+            AbstractValue.Make(np.random.default_rng(self._seed))
+        )
+        self._log = self.DeclareAbstractState(AbstractValue.Make(()))
+        # the generator as it was at the current ball's first decision
+        self._ball_rng_index = self.DeclareAbstractState(
             AbstractValue.Make(np.random.default_rng(self._seed))
         )
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
@@ -71,6 +172,10 @@ class AprgPolicy(LeafSystem):
             prerequisites_of_calc={self.xd_ticket()},
         )
 
+    @property
+    def rule(self) -> DecisionRule:
+        return self._rule
+
     def _state(self, context: Context) -> np.ndarray:
         return context.get_discrete_state(self._x).get_value()
 
@@ -85,28 +190,61 @@ class AprgPolicy(LeafSystem):
         """How many times the agent has been run in this context."""
         return int(self._state(context)[-1])
 
+    def decisions(self, context: Context) -> tuple[Decision, ...]:
+        """The decisions since the last ``clear_decisions``, oldest first."""
+        return context.get_abstract_state(self._log).get_value()
+
+    def _ball_rng(self, context: Context) -> np.random.Generator:
+        return context.get_abstract_state(self._ball_rng_index).get_value()
+
+    def clear_decisions(self, context: Context) -> None:
+        """Empty the decision log (between balls)."""
+        context.get_mutable_abstract_state(self._log).set_value(())
+
     def _update(self, context: Context, state: State) -> None:
+        t0 = time.thread_time()
+        t = context.get_time()
         x = self._state(context).copy()
         pred = np.asarray(self._prediction.Eval(context), dtype=float)
-        last = x[:HIT_PREDICTION_SIZE]
-        new = pred[0] > 0.5 and not np.array_equal(pred, last)
-        if not new:
-            return
-        if not np.isfinite(pred).all():
+        s0 = HIT_PREDICTION_SIZE
+        decide = self._rule.worth_deciding(t, pred, x[:s0], x[-2])
+        if decide and not np.isfinite(pred).all():
             raise ValueError("AprgPolicy: the hit prediction has a non-finite entry")
+        if self._meter is not None:
+            self._meter.add("policy_check", t, time.thread_time() - t0)
+        if not decide:
+            return
+        t1 = time.thread_time()
         goal = np.asarray(self._goal.Eval(context), dtype=float)
         t_hit, hit_state = pred[1], pred[2:11]
         agent = self.agent(context)
-        if self._explore:
+        log = context.get_abstract_state(self._log).get_value()
+        if log and t_hit - t < self._rule.hold_action_s:
+            action = log[-1].action.copy()  # re-aim the stroke in force (module docstring)
+        elif self._explore:
+            # The same draws for every decision about this ball: a copy of the generator as it
+            # was at the ball's first decision; the first one moves it on for the next ball.
             rng = state.get_mutable_abstract_state(self._rng_index).get_value()
+            if log:
+                rng = copy.deepcopy(self._ball_rng(context))
+            else:
+                state.get_mutable_abstract_state(self._ball_rng_index).set_value(copy.deepcopy(rng))
             action = agent.act(hit_state, goal, explore=True, rng=rng)
         else:
             action = agent.act(hit_state, goal, explore=False)
-        s0 = HIT_PREDICTION_SIZE
+        cpu = time.thread_time() - t1
+        if self._meter is not None:
+            self._meter.add("policy_act", t, cpu)
         x[:s0] = pred
         x[s0 : s0 + 6] = hit_state[:6]
         x[s0 + 6 : s0 + 9] = action
         x[s0 + 9] = t_hit
         x[s0 + STROKE_SIZE : s0 + STROKE_SIZE + 3] = action
+        x[-2] = t
         x[-1] += 1.0
         state.get_mutable_discrete_state(self._x).SetFromVector(x)
+        decision = Decision(t, pred.copy(), goal.copy(), np.array(action, dtype=float), cpu)
+        state.get_mutable_abstract_state(self._log).set_value((*log, decision))
+
+
+__all__ = ["AprgPolicy", "Decision", "DecisionRule", "HIT_PREDICTION_SIZE", "STROKE_SIZE"]

@@ -45,15 +45,20 @@ class BallFlight(LeafSystem):
         config: PhysicsConfig | None = None,
         period: float = 1e-3,
         initial_state: np.ndarray | None = None,
+        parked: bool = False,
     ) -> None:
         super().__init__()
         self._config = config or PhysicsConfig()
         if not (np.isfinite(period) and period > 0.0):
             raise ValueError(f"BallFlight period must be > 0, got {period!r}")
         self._period = float(period)
+        self._prm = self._config.param_vector()
         x0 = np.zeros(10)
         if initial_state is not None:
             x0[:9] = self._checked(initial_state)
+        elif parked:  # out of play until a ball is placed with set_ball_state
+            x0[:3] = PARKED_POSITION
+            x0[9] = 1.0
         else:
             x0[:3] = (1.0, 0.0, 0.5)
         self._state_index = self.DeclareDiscreteState(x0)
@@ -98,7 +103,7 @@ class BallFlight(LeafSystem):
         if x[9] > 0.5:
             return  # at rest: nothing moves
         racket = None
-        if self._racket_pose.HasValue(context):
+        if x[0] < RACKET_REACH_X and self._racket_pose.HasValue(context):
             X_TR = self._racket_pose.Eval(context)
             V = (
                 self._racket_velocity.Eval(context)
@@ -108,7 +113,7 @@ class BallFlight(LeafSystem):
             racket = contact_racket(
                 x[:9], X_TR, np.asarray(V, dtype=float), self._config.ball_radius
             )
-        state, status, _ = advance(x[:9], self._period, self._config, racket)
+        state, status, _ = advance(x[:9], self._period, self._config, racket, self._prm)
         new = np.empty(10)
         new[:9] = state
         new[9] = 1.0 if status == STATUS_REST else 0.0
@@ -120,6 +125,11 @@ class BallFlight(LeafSystem):
     def _calc_rest(self, context: Context, output: BasicVector) -> None:
         output.SetAtIndex(0, context.get_discrete_state(self._state_index).get_value()[9])
 
+
+#: m, x_T beyond which the racket's inputs are not read (a ball there cannot meet the blade within
+#: one period). The arm's A1 axis stands 0.78 m behind the end line, the racket centre is at
+#: most 0.9015 + 0.08 + 0.16 m from it and the blade reaches 0.08 m beyond: x_T < 0.47 m.
+RACKET_REACH_X = 0.6
 
 #: m, deepest a ball may be found behind the blade plane at the start of a period and still count as
 #: meeting the blade there (see ``contact_racket``)
@@ -145,7 +155,14 @@ def contact_racket(
     d = ball[0:3] - p_TR
     depth = d @ n - radius  # signed distance of the ball's surface from the blade plane
     p_RC = d - (d @ n) * n
-    v_TC = V_TR[3:6] + np.cross(V_TR[0:3], p_RC)
+    w = V_TR[0:3]
+    v_TC = V_TR[3:6] + np.array(
+        [
+            w[1] * p_RC[2] - w[2] * p_RC[1],
+            w[2] * p_RC[0] - w[0] * p_RC[2],
+            w[0] * p_RC[1] - w[1] * p_RC[0],
+        ]
+    )  # w x p_RC
     if -TUNNEL_DEPTH < depth < 0.0 and (ball[3:6] - v_TC) @ n < 0.0:
         p_TR = p_TR + (depth - 1e-12) * n
     return p_TR, R_TR, v_TC

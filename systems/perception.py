@@ -33,7 +33,7 @@ of the camera latency; ``ttdrake.hardware.latency`` says how the latency is made
 
 from __future__ import annotations
 
-import copy
+import time
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -48,6 +48,7 @@ from ttdrake.estimation.tracker import BallEstimate, BallTracker, TrackerConfig
 from ttdrake.estimation.triangulation import TriangulationConfig, triangulate
 from ttdrake.physics.bounce import REALISTIC, BounceModel
 from ttdrake.physics.flight import FlightParams
+from ttdrake.physics.table import BALL_RADIUS
 
 
 def _rgb(image: ImageRgba8U) -> np.ndarray | None:
@@ -57,10 +58,25 @@ def _rgb(image: ImageRgba8U) -> np.ndarray | None:
     return image.data
 
 
+#: m, the closest a ball comes to a ceiling camera (they hang 2.6 m above the table; a lob
+#: rarely tops 1.5 m): sets the largest blob that can be a ball (``ball_detector_config``)
+NEAREST_BALL_M = 1.0
+
+
+def ball_detector_config(rig: StereoRig, nearest_m: float = NEAREST_BALL_M) -> DetectorConfig:
+    """The detector's thresholds with the largest blob area set from the rig: twice the area of
+    a ball ``nearest_m`` from the camera with the longest focal length (a margin for motion
+    blur). Larger orange blobs, such as the links of an orange KUKA arm, are not a ball."""
+    f = max(max(cam.fx, cam.fy) for cam in rig.cameras)
+    area = 2.0 * np.pi * (f * BALL_RADIUS / nearest_m) ** 2
+    return DetectorConfig(max_area_px=float(area))
+
+
 class BallDetectorSystem(LeafSystem):
-    def __init__(self, rig: StereoRig, cfg: DetectorConfig | None = None) -> None:
+    def __init__(self, rig: StereoRig, cfg: DetectorConfig | None = None, meter=None) -> None:
         super().__init__()
-        self._cfg = cfg or DetectorConfig()
+        self._cfg = cfg or ball_detector_config(rig)
+        self._meter = meter
         self._names = [cam.name for cam in rig.cameras]
         for name in self._names:
             self.DeclareAbstractInputPort(f"{name}.rgb_image", AbstractValue.Make(ImageRgba8U()))
@@ -70,6 +86,7 @@ class BallDetectorSystem(LeafSystem):
         )
 
     def _calc(self, context, output) -> None:
+        t0 = time.thread_time()
         rois_port = self.GetInputPort("rois")
         rois = rois_port.Eval(context) if rois_port.HasValue(context) else None
         dets = []
@@ -77,18 +94,24 @@ class BallDetectorSystem(LeafSystem):
             img = _rgb(self.GetInputPort(f"{name}.rgb_image").Eval(context))
             dets.append(detect(img, self._cfg, None if rois is None else [rois[i]]))
         output.set_value((dets[0], dets[1]))
+        if self._meter is not None:
+            self._meter.add("detector", context.get_time(), time.thread_time() - t0)
 
 
 class TriangulatorSystem(LeafSystem):
-    def __init__(self, rig: StereoRig, cfg: TriangulationConfig | None = None) -> None:
+    def __init__(self, rig: StereoRig, cfg: TriangulationConfig | None = None, meter=None) -> None:
         super().__init__()
         self._rig, self._cfg = rig, cfg or TriangulationConfig()
+        self._meter = meter
         self.DeclareAbstractInputPort("detections", AbstractValue.Make(([], [])))
         self.DeclareAbstractOutputPort("ball_points", lambda: AbstractValue.Make([]), self._calc)
 
     def _calc(self, context, output) -> None:
+        t0 = time.thread_time()
         left, right = self.get_input_port(0).Eval(context)
         output.set_value(triangulate(self._rig, left, right, self._cfg))
+        if self._meter is not None:
+            self._meter.add("triangulator", context.get_time(), time.thread_time() - t0)
 
 
 class BallEstimatorSystem(LeafSystem):
@@ -105,11 +128,13 @@ class BallEstimatorSystem(LeafSystem):
         cfg: TrackerConfig | None = None,
         offset_s: float = 0.0,
         camera_latency_s: float = 0.0,
+        meter=None,
     ) -> None:
         super().__init__()
         if not (np.isfinite(camera_latency_s) and camera_latency_s >= 0.0):
             raise ValueError(f"camera_latency_s must be finite and >= 0 s, got {camera_latency_s}")
         warm_up()  # compile the kernels now, not at the first camera frame
+        self._meter = meter
         self._rig = rig
         self._latency = float(camera_latency_s)
         self._state = self.DeclareAbstractState(
@@ -150,15 +175,22 @@ class BallEstimatorSystem(LeafSystem):
         return context.get_time() - self._latency
 
     def _update(self, context, state) -> None:
+        t0 = time.thread_time()
+        self._step(context, state)
+        if self._meter is not None:
+            # the tracker's own work; the detector and triangulator it pulls add theirs
+            self._meter.add("estimator", context.get_time(), time.thread_time() - t0)
+
+    def _step(self, context, state) -> None:
         t_frame = self.frame_time(context)
         if self._capture_time.HasValue(context):
             last = context.get_discrete_state(self._last_capture).get_value()[0]
             if not np.isfinite(t_frame) or t_frame <= last:
                 return  # no frame yet, or the same pair again: nothing new to measure
             state.get_mutable_discrete_state(self._last_capture).set_value([t_frame])
-        tracker = copy.deepcopy(context.get_abstract_state(self._state).get_value())
+        # ``state`` is Drake's copy of this system's state for the update: step it in place.
+        tracker = state.get_mutable_abstract_state(self._state).get_value()
         tracker.step(t_frame, self.get_input_port(0).Eval(context))
-        state.get_mutable_abstract_state(self._state).set_value(tracker)
 
     def _tracker(self, context) -> BallTracker:
         return context.get_abstract_state(self._state).get_value()
@@ -180,8 +212,11 @@ class BallEstimatorSystem(LeafSystem):
 
 
 class HitPredictorSystem(LeafSystem):
-    def __init__(self, params: FlightParams | None = None, bounce: BounceModel = REALISTIC) -> None:
+    def __init__(
+        self, params: FlightParams | None = None, bounce: BounceModel = REALISTIC, meter=None
+    ) -> None:
         super().__init__()
+        self._meter = meter
         self._params, self._bounce = params or FlightParams(), bounce
         self._last: tuple | None = None  # (estimate key, prediction): a cache, not state
         warm_up()
@@ -200,8 +235,11 @@ class HitPredictorSystem(LeafSystem):
         key = (e.t, e.p_TB.tobytes(), e.v_TB.tobytes(), e.w_B.tobytes(), e.P.tobytes())
         if self._last is not None and self._last[0] == key:
             return self._last[1]
+        t0 = time.thread_time()
         hp = predict_hit(e.t, np.r_[e.p_TB, e.v_TB], e.P, e.w_B, self._params, self._bounce)
         self._last = (key, hp)
+        if self._meter is not None:
+            self._meter.add("hit_predictor", context.get_time(), time.thread_time() - t0)
         return hp
 
     def _calc_prediction(self, context, output) -> None:
@@ -214,37 +252,50 @@ class HitPredictorSystem(LeafSystem):
 def add_perception(
     builder: DiagramBuilder,
     rig: StereoRig,
-    image_ports: dict[str, object],
+    image_ports: dict[str, object] | None,
     params: FlightParams | None = None,
     bounce: BounceModel = REALISTIC,
     offset_s: float = 0.0,
     camera_latency_s: float = 0.0,
     capture_time_port: OutputPort | None = None,
+    detections_port: OutputPort | None = None,
+    meter=None,
 ) -> dict[str, LeafSystem]:
     """Wire detector -> triangulator -> estimator -> hit predictor to the given image output
-    ports (keyed ``camera_left.rgb_image`` / ``camera_right.rgb_image``).
+    ports (keyed ``camera_left.rgb_image`` / ``camera_right.rgb_image``), or, with
+    ``detections_port`` (the simulated plant's fast ``stereo.detections``) instead of images,
+    triangulator -> estimator -> hit predictor (no detector).
 
     ``capture_time_port`` (the hardware plant's ``stereo.capture_time``, diagram clock) stamps
     each measurement with its frame's mid-exposure time; without it the estimator uses its
-    update time minus ``camera_latency_s`` (s)."""
-    det = builder.AddSystem(BallDetectorSystem(rig))
-    det.set_name("ball_detector")
-    tri = builder.AddSystem(TriangulatorSystem(rig))
+    update time minus ``camera_latency_s`` (s). ``meter`` (a ``CpuMeter``) records each
+    system's thread CPU time."""
+    if (image_ports is None) == (detections_port is None):
+        raise ValueError("add_perception needs image ports or a detections port (one of them)")
+    systems: dict[str, LeafSystem] = {}
+    tri = builder.AddSystem(TriangulatorSystem(rig, meter=meter))
     tri.set_name("triangulator")
     est = builder.AddSystem(
         BallEstimatorSystem(
-            rig, params, bounce, offset_s=offset_s, camera_latency_s=camera_latency_s
+            rig, params, bounce, offset_s=offset_s, camera_latency_s=camera_latency_s, meter=meter
         )
     )
     est.set_name("ball_estimator")
-    hit = builder.AddSystem(HitPredictorSystem(params, bounce))
+    hit = builder.AddSystem(HitPredictorSystem(params, bounce, meter=meter))
     hit.set_name("hit_predictor")
-    for name, port in image_ports.items():
-        builder.Connect(port, det.GetInputPort(name))
-    builder.Connect(est.GetOutputPort("rois"), det.GetInputPort("rois"))
-    builder.Connect(det.GetOutputPort("detections"), tri.GetInputPort("detections"))
+    if image_ports is not None:
+        det = builder.AddSystem(BallDetectorSystem(rig, meter=meter))
+        det.set_name("ball_detector")
+        for name, port in image_ports.items():
+            builder.Connect(port, det.GetInputPort(name))
+        builder.Connect(est.GetOutputPort("rois"), det.GetInputPort("rois"))
+        builder.Connect(det.GetOutputPort("detections"), tri.GetInputPort("detections"))
+        systems["detector"] = det
+    else:
+        builder.Connect(detections_port, tri.GetInputPort("detections"))
     builder.Connect(tri.GetOutputPort("ball_points"), est.GetInputPort("ball_points"))
     builder.Connect(est.GetOutputPort("ball_estimate"), hit.GetInputPort("ball_estimate"))
     if capture_time_port is not None:
         builder.Connect(capture_time_port, est.GetInputPort("capture_time"))
-    return {"detector": det, "triangulator": tri, "estimator": est, "hit_predictor": hit}
+    systems.update({"triangulator": tri, "estimator": est, "hit_predictor": hit})
+    return systems

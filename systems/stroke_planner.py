@@ -22,15 +22,29 @@ their way, so a new plan starts at t + L from the current trajectory's state the
 commanded state when the new command takes effect). L = 0 (the default) is an ideal plant that
 is at a command when it samples it.
 
-State, all in the context: discrete q_cmd (6); abstract: the last request vector seen, the
-current ``JointTrajectory`` (or None), the last hit configuration (IK warm start), and the
-last rejection reason (for monitoring). A rejected request leaves the current trajectory (or
-the held pose) in place, so the arm stays safe.
+Decision time. On the robot, choosing the action (APRG's post-optimisation) and planning take
+tens of milliseconds, longer than a camera frame: they run in a decision worker beside the
+frame loop, and a decision takes effect only once it is done. ``decision_delay_s`` = D is that
+budget: a plan made at tick t starts at t + L + D (the arm follows the previous plan until then),
+so the simulation acts on a prediction exactly as late as the robot would, whatever this
+machine's speed. Benchmarks compare the measured CPU time of each decision with D.
+
+Rejections. With ``fallback``, a request the planner rejects is re-planned at the nearest
+action it accepts (``ttdrake.kinematics.executable.nearest_executable``: mostly a lower racket
+speed); the executed action is recorded. Without, a rejected request leaves the current
+trajectory (or the held pose) in place, so the arm stays safe.
+
+State, all in the context: discrete q_cmd (6); abstract: :class:`PlannerMemory` with the last
+request seen, the current ``JointTrajectory`` (or None), a plan waiting for its start, the last
+hit configuration (IK warm start), the last rejection reason, and one :class:`PlanRecord` per
+request since ``clear_records`` (for the episode monitor).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import copy
+import time
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -40,11 +54,31 @@ from ttdrake.kinematics.planner import (
     CONTROL_PERIOD,
     STROKE_VECTOR_SIZE,
     PlannerConfig,
+    StrokePlan,
     StrokePlanner,
     StrokeRequest,
 )
 from ttdrake.kinematics.robot import NUM_JOINTS, Q_READY
 from ttdrake.kinematics.trajectory import JointState, JointTrajectory
+
+
+@dataclass(frozen=True)
+class PlanRecord:
+    """What became of one stroke request (SI units)."""
+
+    t: float  #: the tick that planned it (s)
+    request: np.ndarray  #: the stroke input (10)
+    feasible: bool  #: a plan was committed
+    reason: str  #: why no plan was committed ("" when one was)
+    executed_action: np.ndarray  #: the action of the committed plan (3); NaN if rejected
+    t_start: float  #: when the committed plan takes over (s)
+    t_hit: float  #: the planned hit time (s)
+    fallback: bool  #: committed at a nearest executable action, not the one asked for
+    cpu_s: float  #: thread CPU time of the planning (s)
+    plan: StrokePlan | None = field(default=None, repr=False)  #: the committed plan
+
+    def __deepcopy__(self, memo) -> PlanRecord:
+        return self  # immutable once made: Drake's state copies may share it
 
 
 @dataclass
@@ -53,10 +87,18 @@ class PlannerMemory:
 
     last_request: np.ndarray | None = None  # the stroke input last planned
     trajectory: JointTrajectory | None = None
+    pending: tuple[float, JointTrajectory] | None = None  # (t_start, plan) not yet in force
     q_hit: np.ndarray | None = None  # rad, warm start for the next IK
     last_reason: str = ""  # "" after a feasible plan, else why the last request was rejected
     plans: int = 0  # feasible plans made
     rejections: int = 0
+    records: tuple[PlanRecord, ...] = ()  # since the last clear_records
+
+    def __deepcopy__(self, memo) -> PlannerMemory:
+        # Drake copies abstract state before every update. Every field is replaced, never
+        # changed in place (trajectories and records are immutable values), so a shallow copy
+        # is a faithful one, and it keeps the 4 ms tick from copying every plan ever made.
+        return copy.copy(self)
 
 
 class StrokePlannerSystem(LeafSystem):
@@ -68,15 +110,23 @@ class StrokePlannerSystem(LeafSystem):
         config: PlannerConfig | None = None,
         q_initial: np.ndarray = Q_READY,
         command_latency_s: float = 0.0,
+        decision_delay_s: float = 0.0,
+        fallback: bool = False,
+        meter=None,
     ) -> None:
         super().__init__()
-        if not (np.isfinite(command_latency_s) and command_latency_s >= 0.0):
-            raise ValueError(
-                f"command_latency_s must be finite and >= 0 s, got {command_latency_s}"
-            )
+        for name, value in (
+            ("command_latency_s", command_latency_s),
+            ("decision_delay_s", decision_delay_s),
+        ):
+            if not (np.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} must be finite and >= 0 s, got {value}")
         self._planner = planner if planner is not None else StrokePlanner(config=config)
         self._period = self._planner.config.control_period
         self._latency = float(command_latency_s)
+        self._decision = float(decision_delay_s)
+        self._fallback = bool(fallback)
+        self._meter = meter
         self._stroke = self.DeclareVectorInputPort("stroke", STROKE_VECTOR_SIZE)
         self._q_measured = self.DeclareVectorInputPort("arm.position_measured", NUM_JOINTS)
         self._q_cmd = self.DeclareDiscreteState(BasicVector(np.asarray(q_initial, float)))
@@ -93,14 +143,34 @@ class StrokePlannerSystem(LeafSystem):
         """From the plant sampling a command to the axes being there (s)."""
         return self._latency
 
+    @property
+    def decision_delay_s(self) -> float:
+        """From a new request to its plan taking over (s), the decision worker's budget."""
+        return self._decision
+
     def memory(self, context: Context) -> PlannerMemory:
         """The planner's abstract state in ``context`` (read-only use)."""
         return context.get_abstract_state(int(self._memory)).get_value()
 
+    def clear_records(self, context: Context) -> None:
+        """Forget the plan records (between balls); the trajectory in force stays."""
+        memory = replace(self.memory(context), records=())
+        context.get_mutable_abstract_state(int(self._memory)).set_value(memory)
+
+    def _plan(self, request: StrokeRequest, start: JointState, t_start: float, q_guess):
+        if self._fallback:
+            from ttdrake.kinematics.executable import nearest_executable
+
+            return nearest_executable(self._planner, request, start, t_start, q_guess)
+        return self._planner.plan(request, start, t_start, q_guess)
+
     def _update(self, context: Context, state: State) -> None:
         t = context.get_time()
-        old: PlannerMemory = context.get_abstract_state(int(self._memory)).get_value()
-        memory = PlannerMemory(**vars(old))
+        memory = replace(self.memory(context))
+        ahead = t + self._period + self._latency  # the time the command written now acts
+        if memory.pending is not None and ahead >= memory.pending[0] - 1e-9:
+            memory.trajectory = memory.pending[1]
+            memory.pending = None
         x = self._stroke.Eval(context) if self._stroke.HasValue(context) else None
         if (
             x is not None
@@ -108,25 +178,55 @@ class StrokePlannerSystem(LeafSystem):
             and (memory.last_request is None or not np.array_equal(x, memory.last_request))
         ):
             memory.last_request = np.array(x, copy=True)
-            t_start = t + self._latency  # the commands before it are already sent
-            if memory.trajectory is not None:
-                start = memory.trajectory.sample(t_start)
-            else:
-                start = JointState(np.asarray(self._q_measured.Eval(context), float))
-            plan = self._planner.plan(StrokeRequest.from_vector(x), start, t_start, memory.q_hit)
-            if plan.feasible:
-                memory.trajectory = plan.trajectory
-                memory.q_hit = plan.q_hit
-                memory.last_reason = ""
-                memory.plans += 1
-            else:
-                memory.last_reason = plan.reason
-                memory.rejections += 1
+            self._plan_request(context, memory, x, t)
         q_cmd = context.get_discrete_state(int(self._q_cmd)).get_value()
         if memory.trajectory is not None:
-            q_cmd = memory.trajectory.sample(t + self._period + self._latency).q
+            q_cmd = memory.trajectory.sample(ahead).q
         state.get_mutable_discrete_state(int(self._q_cmd)).set_value(q_cmd)
         state.get_mutable_abstract_state(int(self._memory)).set_value(memory)
 
+    def _plan_request(self, context: Context, memory: PlannerMemory, x: np.ndarray, t: float):
+        cpu0 = time.thread_time()
+        t_start = t + self._latency + self._decision  # the commands before it are decided
+        base = memory.pending[1] if memory.pending is not None else memory.trajectory
+        if base is not None:
+            start = base.sample(t_start)
+        else:
+            start = JointState(np.asarray(self._q_measured.Eval(context), float))
+        request = StrokeRequest.from_vector(x)
+        plan = self._plan(request, start, t_start, memory.q_hit)
+        cpu = time.thread_time() - cpu0
+        if self._meter is not None:
+            self._meter.add("planner", t, cpu)
+        executed = np.asarray(plan.request.action, dtype=float)
+        fallback = plan.feasible and not np.allclose(executed, request.action, atol=1e-12)
+        if plan.feasible:
+            if self._decision > 0.0:
+                memory.pending = (t_start, plan.trajectory)
+            else:
+                memory.trajectory = plan.trajectory
+                memory.pending = None
+            memory.q_hit = plan.q_hit
+            memory.last_reason = ""
+            memory.plans += 1
+        else:
+            memory.last_reason = plan.reason
+            memory.rejections += 1
+        memory.records = (
+            *memory.records,
+            PlanRecord(
+                t=t,
+                request=np.array(x, copy=True),
+                feasible=plan.feasible,
+                reason=plan.reason,
+                executed_action=executed if plan.feasible else np.full(3, np.nan),
+                t_start=t_start,
+                t_hit=float(request.t_hit),
+                fallback=fallback,
+                cpu_s=cpu,
+                plan=plan if plan.feasible else None,
+            ),
+        )
 
-__all__ = ["CONTROL_PERIOD", "PlannerMemory", "StrokePlannerSystem"]
+
+__all__ = ["CONTROL_PERIOD", "PlanRecord", "PlannerMemory", "StrokePlannerSystem"]

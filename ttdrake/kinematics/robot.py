@@ -181,6 +181,35 @@ def _add_pedestal(plant: MultibodyPlant, X_TB: RigidTransform) -> None:
     plant.RegisterVisualGeometry(world, X_TP, box, "pedestal", np.array([0.3, 0.3, 0.3, 1.0]))
 
 
+@dataclass(frozen=True)
+class RobotInstances:
+    """What :func:`add_robot_model` added to a plant."""
+
+    robot: ModelInstanceIndex
+    racket: ModelInstanceIndex
+    table: ModelInstanceIndex | None
+
+
+def add_robot_model(
+    plant: MultibodyPlant, X_TB: RigidTransform = X_TB, with_table: bool = True
+) -> RobotInstances:
+    """Add the KR6 welded at X_TB (table frame = world), its pedestal, the racket on the flange
+    and, with ``with_table``, the table, net and floor (models/table.sdf) to an unfinalised
+    ``plant``. The one description of the robot cell: the planner's model, the simulated plant
+    and the stroke recordings all build theirs with it."""
+    parser = Parser(plant)
+    (robot,) = parser.AddModels(str(model_path("kr6r900sixx.urdf")))
+    (racket,) = parser.AddModels(str(model_path("racket.sdf")))
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("base_link", robot), X_TB)
+    _add_pedestal(plant, X_TB)
+    plant.WeldFrames(plant.GetFrameByName("link_6", robot), plant.GetFrameByName("racket", racket))
+    table = None
+    if with_table:
+        (table,) = parser.AddModels(str(model_path("table.sdf")))
+        plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("table", table))
+    return RobotInstances(robot=robot, racket=racket, table=table)
+
+
 def build_robot_model(
     X_TB: RigidTransform = X_TB, with_table: bool = True, meshcat: Meshcat | None = None
 ) -> RobotModel:
@@ -192,15 +221,7 @@ def build_robot_model(
     """
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
-    parser = Parser(plant)
-    (robot,) = parser.AddModels(str(model_path("kr6r900sixx.urdf")))
-    (racket,) = parser.AddModels(str(model_path("racket.sdf")))
-    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("base_link", robot), X_TB)
-    _add_pedestal(plant, X_TB)
-    plant.WeldFrames(plant.GetFrameByName("link_6", robot), plant.GetFrameByName("racket", racket))
-    if with_table:
-        (table,) = parser.AddModels(str(model_path("table.sdf")))
-        plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("table", table))
+    added = add_robot_model(plant, X_TB, with_table)
     plant.Finalize()
     if meshcat is not None:
         MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat)
@@ -212,12 +233,12 @@ def build_robot_model(
         diagram=diagram,
         plant=plant,
         scene_graph=scene_graph,
-        robot=robot,
+        robot=added.robot,
         diagram_context=diagram_context,
         plant_context=plant_context,
         sg_context=sg_context,
-        frame_R=plant.GetFrameByName("racket_centre", racket),
-        frame_6=plant.GetFrameByName("link_6", robot),
+        frame_R=plant.GetFrameByName("racket_centre", added.racket),
+        frame_6=plant.GetFrameByName("link_6", added.robot),
         X_TB=X_TB,
     )
     model.set_q(Q_READY)

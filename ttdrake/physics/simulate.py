@@ -26,14 +26,16 @@ def advance(
     duration: float,
     config: PhysicsConfig,
     racket: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+    prm: np.ndarray | None = None,
 ) -> tuple[np.ndarray, int, int]:
     """Advance one ball (9,) by ``duration`` with table, net, floor and racket contacts.
 
     ``racket`` is (p_TR, R_TR, v_TR) at the start of the period; the blade moves at v_TR over the
-    period. Returns (new state, status, contacts), status one of engine.STATUS_* (STATUS_REST: the
+    period. ``prm`` is ``config.param_vector()`` when the caller keeps it (a per-step caller).
+    Returns (new state, status, contacts), status one of engine.STATUS_* (STATUS_REST: the
     ball came to rest on a surface; its velocity is then zero).
     """
-    prm = config.param_vector()
+    prm = config.param_vector() if prm is None else prm
     s = np.array(state, dtype=float)
     if racket is None:
         rk = np.zeros(engine.RACKET_COLS)

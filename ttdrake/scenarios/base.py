@@ -22,9 +22,18 @@ class IncomingBalls:
     hit_time: np.ndarray  # (N,) s from the launch to the hitting plane
     goal: np.ndarray  # (N, 2) desired landing point (x_T, y_T), m
     launch: np.ndarray  # (N, 9) the launch state the ball was flown from (NaN for recorded balls)
+    # (N, 9) a state the ball is flown from to its hitting state in ``hit_time`` (None: the
+    # launch); a recorded ball's is its recorded state just after the opponent's hit
+    start: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.hit_state.shape[0])
+
+    @property
+    def start_state(self) -> np.ndarray:
+        """(N, 9) where to put each ball into a simulation so that it arrives at its hitting
+        state ``hit_time`` later: the launch, or for a recorded ball its recorded state."""
+        return self.launch if self.start is None else self.start
 
 
 class Scenario(Protocol):

@@ -21,7 +21,8 @@ Pipeline, done once when the scenario is built:
 The real speeds and spins are kept; only the physics between the record and the hitting plane
 is simulated. Goal: [2.4, 0] (*choose*; the paper's rally scenarios use it). ``launch`` is NaN
 (the recorded ball is not a launch this project drew); the recorded state, in frame T, is kept
-per pool entry in ``RecordedRallies.pool_record``.
+per pool entry in ``RecordedRallies.pool_record`` and returned as ``start``, from which a
+closed-loop simulation flies the ball to its hitting state.
 """
 
 from __future__ import annotations
@@ -140,4 +141,5 @@ class RecordedRallies:
             hit_time=self.pool_hit_time[idx].copy(),
             goal=np.tile(np.asarray(self.config.goal, dtype=float), (n, 1)),
             launch=np.full((n, 9), np.nan),
+            start=self.pool_record[idx].copy(),
         )
