@@ -19,6 +19,7 @@ actions normalised to [-1, 1]^3.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -118,6 +119,64 @@ N_PRIOR_FEATURES = 5
 _GRAVITY = 9.81
 
 
+@dataclass(frozen=True)
+class _Constants:
+    """The numbers in ``prior_features`` and ``predicted_cost`` as tensors of one dtype, made
+    once: a Python float or numpy array in a torch expression becomes a new tensor on every call
+    and, on tensors of 3 elements, that costs more than the arithmetic. The results are those of
+    the literals to the bit: scaling by 0.5 is exact, so (a + 1) half_span = 0.5 (a + 1) (high -
+    low), and dividing by ``feature_scale`` = (5, 5, 5, 0.5, 0.5) is the formula's two divisions
+    in one."""
+
+    state_centre: torch.Tensor
+    state_scale: torch.Tensor
+    action_low: torch.Tensor
+    half_span: torch.Tensor
+    land_centre: torch.Tensor
+    feature_scale: torch.Tensor
+    param_centre: torch.Tensor
+    param_scale: torch.Tensor
+    one: torch.Tensor
+    two: torch.Tensor
+    gravity: torch.Tensor
+    eps_sqrt: torch.Tensor
+    eps_dist: torch.Tensor
+    height_weight: torch.Tensor
+    clip_lo: torch.Tensor
+    clip_hi: torch.Tensor
+
+
+@functools.cache
+def _constants(dtype: torch.dtype) -> _Constants:
+    def t(x: object) -> torch.Tensor:
+        return torch.tensor(x, dtype=dtype)
+
+    low = t(ACTION_LOW)
+    return _Constants(
+        state_centre=t(STATE_CENTRE),
+        state_scale=t(STATE_SCALE),
+        action_low=low,
+        half_span=0.5 * (t(ACTION_HIGH) - low),
+        land_centre=t([2.2, 0.0]),
+        feature_scale=t([5.0, 5.0, 5.0, 0.5, 0.5]),
+        param_centre=t(PARAM_CENTRE),
+        param_scale=t(PARAM_SCALE),
+        one=t(1.0),
+        two=t(2.0),
+        gravity=t(_GRAVITY),
+        eps_sqrt=t(1e-6),
+        eps_dist=t(1e-8),
+        height_weight=t(HEIGHT_WEIGHT),
+        clip_lo=t(-5.0),
+        clip_hi=t(5.0),
+    )
+
+
+# The action-independent part of the prior features: hitting point (x, y) in m, ball velocity in
+# m/s and 2 g (z - ball radius) in m^2/s^2, each (N, .), from ``prior_state_terms``.
+PriorTerms = tuple[torch.Tensor, torch.Tensor, torch.Tensor]
+
+
 def prior_features(s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
     """A rough, differentiable model of the return, as extra critic inputs (N, 5).
 
@@ -127,26 +186,39 @@ def prior_features(s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
     left for the network to learn as corrections. Returns v' / 5 m/s and (landing - (2.2, 0)) /
     0.5 m, clipped to a few units so that wild actions do not produce huge inputs.
     """
-    centre = torch.as_tensor(STATE_CENTRE, dtype=s.dtype)
-    scale = torch.as_tensor(STATE_SCALE, dtype=s.dtype)
-    x = s * scale + centre
-    p, v = x[..., 0:3], x[..., 3:6]
-    lo = torch.as_tensor(ACTION_LOW, dtype=a.dtype)
-    hi = torch.as_tensor(ACTION_HIGH, dtype=a.dtype)
-    u = lo + 0.5 * (a + 1.0) * (hi - lo)
-    alpha, beta, speed = u[..., 0], u[..., 1], u[..., 2]
+    return prior_features_from(prior_state_terms(s), a)
+
+
+def prior_state_terms(s: torch.Tensor) -> PriorTerms:
+    """The part of ``prior_features`` that depends on the scaled state alone: computed once per
+    post-optimisation rather than once per step."""
+    k = _constants(s.dtype)
+    x = s * k.state_scale + k.state_centre
+    height = torch.clamp(x[..., 2:3] - BALL_RADIUS, min=0.0)
+    return x[..., 0:2], x[..., 3:6], 2.0 * _GRAVITY * height
+
+
+def prior_features_from(terms: PriorTerms, a: torch.Tensor) -> torch.Tensor:
+    """``prior_features`` of the normalised actions ``a`` from ``prior_state_terms(s)``."""
+    k = _constants(a.dtype)
+    p_xy, v, lift = terms
+    u = k.action_low + (a + k.one) * k.half_span
+    alpha, beta, speed = u.unbind(-1)
     n = torch.stack(
         [torch.cos(beta) * torch.cos(alpha), torch.cos(beta) * torch.sin(alpha), torch.sin(beta)],
         -1,
     )
-    v_r = torch.stack([speed, torch.zeros_like(speed), torch.zeros_like(speed)], -1)
-    v_out = v + 2.0 * ((v_r - v) * n).sum(-1, keepdim=True) * n
-    height = torch.clamp(p[..., 2] - BALL_RADIUS, min=0.0)
-    vz = v_out[..., 2]
-    t_land = (vz + torch.sqrt(vz**2 + 2.0 * _GRAVITY * height + 1e-6)) / _GRAVITY
-    land = p[..., :2] + v_out[..., :2] * t_land.unsqueeze(-1)
-    feats = torch.cat([v_out / 5.0, (land - torch.tensor([2.2, 0.0])) / 0.5], -1)
-    return torch.clamp(feats, -5.0, 5.0)
+    zero = torch.zeros_like(speed)
+    v_r = torch.stack([speed, zero, zero], -1)
+    v_out = v + k.two * ((v_r - v) * n).sum(-1, keepdim=True) * n
+    vz = v_out[..., 2:3]
+    t_land = (vz + torch.sqrt(vz**2 + lift + k.eps_sqrt)) / k.gravity
+    land = p_xy + v_out[..., :2] * t_land
+    feats = torch.cat([v_out, land - k.land_centre], -1) / k.feature_scale
+    return torch.clamp(feats, k.clip_lo, k.clip_hi)
+
+
+Layers = list[tuple[torch.Tensor, torch.Tensor]]
 
 
 class EnsembleMLP(nn.Module):
@@ -167,26 +239,43 @@ class EnsembleMLP(nn.Module):
             self.weights.append(nn.Parameter(torch.empty(k, a, b).uniform_(-bound, bound)))
             self.biases.append(nn.Parameter(torch.empty(k, 1, b).uniform_(-bound, bound)))
 
-    def members(self, x: torch.Tensor) -> torch.Tensor:
-        h = x.unsqueeze(0).expand(self.weights[0].shape[0], *x.shape)
-        last = len(self.weights) - 1
-        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+    def detached(self) -> Layers:
+        """Every layer's (weight, bias) as tensors outside autograd, for a gradient w.r.t. the
+        input alone without touching the parameters' requires_grad. They share the parameters'
+        memory, so they follow every optimiser step and load_state_dict."""
+        return [(w.detach(), b.detach()) for w, b in zip(self.weights, self.biases, strict=True)]
+
+    def members(self, x: torch.Tensor, layers: Layers | None = None) -> torch.Tensor:
+        """Every member's output (K, N, n_out), with the parameters or the given ``layers``."""
+        if layers is None:
+            layers = list(zip(self.weights, self.biases, strict=True))
+        k = layers[0][0].shape[0]
+        h = x.unsqueeze(0) if k == 1 else x.expand(k, *x.shape)
+        last = len(layers) - 1
+        for i, (w, b) in enumerate(layers):
             h = torch.baddbmm(b, h, w)
             if i < last:
                 h = nn.functional.silu(h)
         return h
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.members(x).mean(0)
+    def forward(self, x: torch.Tensor, layers: Layers | None = None) -> torch.Tensor:
+        h = self.members(x, layers)
+        return h.squeeze(0) if h.shape[0] == 1 else h.mean(0)  # a mean of one is that one
 
 
 def predicted_reward(params_scaled: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
     """R(Q, g) = -|g - g_a| - 0.07 h from scaled critic outputs; goal in metres."""
-    centre = torch.as_tensor(PARAM_CENTRE, dtype=params_scaled.dtype)
-    scale = torch.as_tensor(PARAM_SCALE, dtype=params_scaled.dtype)
-    p = params_scaled * scale + centre
-    dist = torch.sqrt(((goal - p[..., :2]) ** 2).sum(-1) + 1e-8)
-    return -dist - HEIGHT_WEIGHT * p[..., 2]
+    return -predicted_cost(params_scaled, goal)
+
+
+def predicted_cost(params_scaled: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+    """-R(Q, g) = |g - g_a| + 0.07 h, to the last bit (rounding is symmetric in sign); the
+    post-optimisation minimises it, one negation fewer per step."""
+    k = _constants(params_scaled.dtype)
+    p = params_scaled * k.param_scale + k.param_centre
+    p_xy, h = p.split([2, 1], -1)
+    d = goal - p_xy
+    return torch.sqrt((d * d).sum(-1) + k.eps_dist) + k.height_weight * h.squeeze(-1)
 
 
 class AprgAgent:
@@ -250,48 +339,65 @@ class AprgAgent:
 
     def policy_action(self, hit_state: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """Normalised greedy action: mu(s, g), post-optimised when post_opt_steps > 0."""
-        s = torch.as_tensor(scale_state(hit_state), dtype=torch.float32)
-        g_scaled = torch.as_tensor(scale_goal(goal), dtype=torch.float32)
-        g = torch.as_tensor(goal, dtype=torch.float32)
+        x = torch.as_tensor(
+            np.concatenate([scale_state(hit_state), scale_goal(goal)], axis=-1),
+            dtype=torch.float32,
+        )  # the actor's input (scaled state, scaled goal), one conversion
         with torch.no_grad():
-            a0 = self.actor(torch.cat([s, g_scaled], dim=-1))
+            a0 = self.actor(x)
         if self.config.post_opt_steps == 0:
             return a0.numpy().astype(float)
-        return self.post_optimise(s, g, a0)
+        return self.post_optimise(x[..., :9], torch.as_tensor(goal, dtype=torch.float32), a0)
 
     def post_optimise(self, s: torch.Tensor, g: torch.Tensor, a0: torch.Tensor) -> np.ndarray:
         """Gradient ascent on R(Q(s, a), g) w.r.t. a from a0, each iterate projected onto the
-        box [-1, 1]^3 and the trust region |a - a0| <= post_opt_radius; returns the best one."""
-        r_max = self.config.post_opt_radius
-        lo = torch.clamp(a0 - r_max, min=-1.0)
-        hi = torch.clamp(a0 + r_max, max=1.0)
-        a = a0.clone().requires_grad_(True)
-        opt = torch.optim.Adam([a], lr=self.config.post_opt_lr)
-        for p in self.critic.parameters():
-            p.requires_grad_(False)
-        try:
-            best_a = a0.clone()
-            with torch.no_grad():
-                best_r = predicted_reward(self._q(s, a0), g)
-            for _ in range(self.config.post_opt_steps):
-                r = predicted_reward(self._q(s, a), g)
-                with torch.no_grad():
-                    better = r > best_r
-                    best_r = torch.where(better, r, best_r)
-                    best_a[better] = a[better]
-                opt.zero_grad()
-                (-r.sum()).backward()
-                opt.step()
-                with torch.no_grad():
-                    a.copy_(torch.minimum(torch.maximum(a, lo), hi))
-            with torch.no_grad():
-                r = predicted_reward(self._q(s, a), g)
-                better = r > best_r
-                best_a[better] = a[better]
-        finally:
-            for p in self.critic.parameters():
-                p.requires_grad_(True)
-        return best_a.numpy().astype(float)
+        box [-1, 1]^3 and the trust region |a - a0| <= post_opt_radius; returns the best one.
+
+        The ascent is torch.optim.Adam's (default betas and eps, bias-corrected), written out on
+        the (N, 3) tensor: at this size the optimiser object, backward() and toggling the critic's
+        requires_grad cost more than the arithmetic. The critic runs on its ``detached`` weights
+        and the state-only part of its input is computed once. The same numbers, step by step, as
+        Adam with (-R).sum().backward() on the critic's ``forward``.
+        """
+        c = self.config
+        a0 = a0.detach()
+        layers = self.critic.detached()
+        terms = prior_state_terms(s) if c.critic_prior else None
+
+        def cost(a: torch.Tensor) -> torch.Tensor:  # -R(Q(s, a), g), (N,)
+            if terms is None:
+                x = torch.cat([s, a], -1)
+            else:
+                x = torch.cat([s, a, prior_features_from(terms, a)], -1)
+            return predicted_cost(self.critic(x, layers), g)
+
+        lo = torch.clamp(a0 - c.post_opt_radius, min=-1.0)
+        hi = torch.clamp(a0 + c.post_opt_radius, max=1.0)
+        beta1, beta2, eps = 0.9, 0.999, 1e-8  # torch.optim.Adam's defaults
+        with torch.no_grad():
+            best = cost(a0)
+        best_a = a0
+        a = a0.clone()
+        m = torch.zeros_like(a)  # Adam's first and second moments
+        v = torch.zeros_like(a)
+        d_loss = torch.ones_like(best)  # d(sum cost) / d cost
+        with torch.enable_grad():
+            for k in range(1, c.post_opt_steps + 1):
+                leaf = a.detach().requires_grad_(True)
+                cost_k = cost(leaf)
+                (grad,) = torch.autograd.grad(cost_k, leaf, d_loss)
+                cost_k = cost_k.detach()
+                better = cost_k < best
+                best = torch.where(better, cost_k, best)
+                best_a = torch.where(better.unsqueeze(-1), a, best_a)
+                m.lerp_(grad, 1 - beta1)
+                v.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
+                denom = (v.sqrt() / (1 - beta2**k) ** 0.5).add_(eps)
+                a.addcdiv_(m, denom, value=-c.post_opt_lr / (1 - beta1**k))
+                a.clamp_(lo, hi)
+        with torch.no_grad():
+            better = cost(a) < best
+        return torch.where(better.unsqueeze(-1), a, best_a).numpy().astype(float)
 
     def _critic_input(self, s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
         if self.config.critic_prior:
