@@ -7,6 +7,8 @@ Ports
 - output ``stroke`` (10): the StrokePlanner's request, [p_TB at hit (3), v_TB at hit (3),
   alpha (rad), beta (rad), racket speed (m/s), t_hit (s)]; t_hit is NaN until a stroke exists.
   A state output: it changes only at the periodic update, so it adds no feedthrough.
+- input ``stroke_executed`` (10, optional): the planner's committed stroke, whose executed
+  action a re-aimed decision keeps (see below).
 - output ``action`` (3): alpha, beta, speed of the current stroke (NaN before the first).
 
 At each periodic tick (``period``, the camera rate by default) the system compares the hit
@@ -141,6 +143,7 @@ class AprgPolicy(LeafSystem):
         self._meter = meter
         self._prediction = self.DeclareVectorInputPort("hit_prediction", HIT_PREDICTION_SIZE)
         self._goal = self.DeclareVectorInputPort("goal", 2)
+        self._executed = self.DeclareVectorInputPort("stroke_executed", STROKE_SIZE)
         self._agent_index = self.DeclareAbstractParameter(AbstractValue.Make(agent))
         # State: [last prediction acted on (18), stroke (10), action (3), t of that decision (1),
         # evaluations (1)].
@@ -194,6 +197,16 @@ class AprgPolicy(LeafSystem):
         """The decisions since the last ``clear_decisions``, oldest first."""
         return context.get_abstract_state(self._log).get_value()
 
+    def _action_in_force(self, context: Context, last: Decision) -> np.ndarray:
+        """The action of the stroke the arm is executing: the planner's (it may have re-planned
+        the request at the nearest executable action) where it is for this ball, else the
+        last decision's."""
+        if self._executed.HasValue(context):
+            x = np.asarray(self._executed.Eval(context), dtype=float)
+            if np.all(np.isfinite(x)) and abs(x[9] - last.prediction[1]) < 0.1:
+                return x[6:9].copy()
+        return last.action.copy()
+
     def _ball_rng(self, context: Context) -> np.random.Generator:
         return context.get_abstract_state(self._ball_rng_index).get_value()
 
@@ -220,7 +233,7 @@ class AprgPolicy(LeafSystem):
         agent = self.agent(context)
         log = context.get_abstract_state(self._log).get_value()
         if log and t_hit - t < self._rule.hold_action_s:
-            action = log[-1].action.copy()  # re-aim the stroke in force (module docstring)
+            action = self._action_in_force(context, log[-1])  # re-aim the stroke in force
         elif self._explore:
             # The same draws for every decision about this ball: a copy of the generator as it
             # was at the ball's first decision; the first one moves it on for the next ball.

@@ -175,6 +175,9 @@ def build_controller(
     builder.Connect(goal.get_output_port(), policy.GetInputPort("goal"))
     builder.Connect(policy.GetOutputPort("stroke"), stroke_planner.GetInputPort("stroke"))
     builder.Connect(
+        stroke_planner.GetOutputPort("stroke_executed"), policy.GetInputPort("stroke_executed")
+    )
+    builder.Connect(
         plant.GetOutputPort("arm.position_measured"),
         stroke_planner.GetInputPort("arm.position_measured"),
     )

@@ -63,6 +63,7 @@ class EpisodeResult:
     requested_action: list[float] = field(default_factory=lambda: list(NAN3))
     executed_action: list[float] = field(default_factory=lambda: list(NAN3))
     t_hit_planned: float = float("nan")
+    first_plan_lead_s: float = float("nan")  #: s from the first committed plan's start to its hit
     hit: bool = False  #: the racket met the ball (truth; on hardware: the tracker saw a return)
     returned: bool = False  #: landed on the opponent's half
     landing: list[float] = field(default_factory=lambda: [float("nan")] * 2)  #: truth
@@ -211,6 +212,7 @@ def _executed(loop: ClosedLoop, result: EpisodeResult) -> object | None:
     if not committed:
         return None
     record = committed[-1]
+    result.first_plan_lead_s = float(committed[0].t_hit - committed[0].t_start)
     decision = next((d for d in decisions if np.array_equal(d.stroke, record.request)), final)
     result.stroked = True
     result.observed_state = decision.hit_state.tolist()

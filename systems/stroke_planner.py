@@ -10,6 +10,9 @@ Ports:
   (the arm is then at rest, holding its last command).
 - output ``arm.position_commanded`` (vector, 6, rad): the joint command, a state output (no
   feedthrough), updated every ``CONTROL_PERIOD`` = 4 ms.
+- output ``stroke_executed`` (vector, 10): the request of the plan committed last, with the
+  action it executes (the nearest executable one where the request was re-planned); NaN before
+  the first plan. A state output, for the policy to re-aim the stroke in force.
 
 Timing. The command written at tick t is held until the next tick, t + T (T = the control
 period), where the plant samples it (another discrete system reads the value from before its
@@ -132,6 +135,12 @@ class StrokePlannerSystem(LeafSystem):
         self._q_cmd = self.DeclareDiscreteState(BasicVector(np.asarray(q_initial, float)))
         self._memory = self.DeclareAbstractState(AbstractValue.Make(PlannerMemory()))
         self.DeclareStateOutputPort("arm.position_commanded", self._q_cmd)
+        self.DeclareVectorOutputPort(
+            "stroke_executed",
+            STROKE_VECTOR_SIZE,
+            self._calc_executed,
+            prerequisites_of_calc={self.abstract_state_ticket(self._memory)},
+        )
         self.DeclarePeriodicUnrestrictedUpdateEvent(self._period, 0.0, self._update)
 
     @property
@@ -151,6 +160,15 @@ class StrokePlannerSystem(LeafSystem):
     def memory(self, context: Context) -> PlannerMemory:
         """The planner's abstract state in ``context`` (read-only use)."""
         return context.get_abstract_state(int(self._memory)).get_value()
+
+    def _calc_executed(self, context: Context, output: BasicVector) -> None:
+        committed = [r for r in self.memory(context).records if r.feasible]
+        if not committed:
+            output.SetFromVector(np.full(STROKE_VECTOR_SIZE, np.nan))
+            return
+        x = committed[-1].request.copy()
+        x[6:9] = committed[-1].executed_action
+        output.SetFromVector(x)
 
     def clear_records(self, context: Context) -> None:
         """Forget the plan records (between balls); the trajectory in force stays."""
