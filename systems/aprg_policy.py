@@ -29,17 +29,16 @@ the executed stroke came from; ``clear_decisions`` empties it between balls.
 
 The agent itself is an abstract *parameter* of the context: ``set_agent(context, agent)`` swaps
 in new weights between strokes, as the learner does after training. With ``explore`` the warm-up
-and exploration noise of the agent are drawn from a generator kept in the context's abstract
-state (seeded by ``seed``), once per ball: every decision about one ball uses the same draws
-(a refined prediction refines the same exploratory stroke instead of drawing a new one, which
-would make the arm chase random actions); ``clear_decisions`` starts the next ball's. With a
-``meter`` (``ttdrake.systems.cpu_meter.CpuMeter``), the thread
-CPU time of every tick's check and of every decision is recorded.
+and exploration noise of the agent are drawn from ``default_rng((seed, ball))``, the balls
+counted in the context's state (a ball is the decisions between two ``clear_decisions``): every
+decision about one ball uses the same draws, so a refined prediction refines the same
+exploratory stroke instead of drawing a new one, which would make the arm chase random actions.
+With a ``meter`` (``ttdrake.systems.cpu_meter.CpuMeter``), the thread CPU time of every tick's
+check and of every decision is recorded.
 """
 
 from __future__ import annotations
 
-import copy
 import math
 import time
 from dataclasses import dataclass
@@ -145,19 +144,12 @@ class AprgPolicy(LeafSystem):
         self._goal = self.DeclareVectorInputPort("goal", 2)
         self._executed = self.DeclareVectorInputPort("stroke_executed", STROKE_SIZE)
         self._agent_index = self.DeclareAbstractParameter(AbstractValue.Make(agent))
-        # State: [last prediction acted on (18), stroke (10), action (3), t of that decision (1),
-        # evaluations (1)].
-        x0 = np.full(HIT_PREDICTION_SIZE + STROKE_SIZE + 5, np.nan)
-        x0[-1] = 0.0
+        # State: [last prediction acted on (18), stroke (10), action (3), balls decided on (1),
+        # t of the last decision (1), evaluations (1)].
+        x0 = np.full(HIT_PREDICTION_SIZE + STROKE_SIZE + 6, np.nan)
+        x0[-3] = x0[-1] = 0.0
         self._x = self.DeclareDiscreteState(x0)
-        self._rng_index = self.DeclareAbstractState(
-            AbstractValue.Make(np.random.default_rng(self._seed))
-        )
         self._log = self.DeclareAbstractState(AbstractValue.Make(()))
-        # the generator as it was at the current ball's first decision
-        self._ball_rng_index = self.DeclareAbstractState(
-            AbstractValue.Make(np.random.default_rng(self._seed))
-        )
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
         s0 = HIT_PREDICTION_SIZE
         self.DeclareVectorOutputPort(
@@ -207,9 +199,6 @@ class AprgPolicy(LeafSystem):
                 return x[6:9].copy()
         return last.action.copy()
 
-    def _ball_rng(self, context: Context) -> np.random.Generator:
-        return context.get_abstract_state(self._ball_rng_index).get_value()
-
     def clear_decisions(self, context: Context) -> None:
         """Empty the decision log (between balls)."""
         context.get_mutable_abstract_state(self._log).set_value(())
@@ -235,13 +224,9 @@ class AprgPolicy(LeafSystem):
         if log and t_hit - t < self._rule.hold_action_s:
             action = self._action_in_force(context, log[-1])  # re-aim the stroke in force
         elif self._explore:
-            # The same draws for every decision about this ball: a copy of the generator as it
-            # was at the ball's first decision; the first one moves it on for the next ball.
-            rng = state.get_mutable_abstract_state(self._rng_index).get_value()
-            if log:
-                rng = copy.deepcopy(self._ball_rng(context))
-            else:
-                state.get_mutable_abstract_state(self._ball_rng_index).set_value(copy.deepcopy(rng))
+            # The same draws for every decision about this ball: a generator seeded by (seed,
+            # ball), the ball counted at its first decision.
+            rng = np.random.default_rng((self._seed, int(x[-3]) + (0 if log else 1)))
             action = agent.act(hit_state, goal, explore=True, rng=rng)
         else:
             action = agent.act(hit_state, goal, explore=False)
@@ -253,6 +238,7 @@ class AprgPolicy(LeafSystem):
         x[s0 + 6 : s0 + 9] = action
         x[s0 + 9] = t_hit
         x[s0 + STROKE_SIZE : s0 + STROKE_SIZE + 3] = action
+        x[-3] += 0.0 if log else 1.0  # balls decided on
         x[-2] = t
         x[-1] += 1.0
         state.get_mutable_discrete_state(self._x).SetFromVector(x)

@@ -153,11 +153,11 @@ def build_simulated_loop(
 ) -> ClosedLoop:
     """The controller on the simulated plant. ``controller_rig`` is the calibration the
     controller believes (None: the plant's true rig). Without a ``controller_config`` the
-    controller models the world it is in (its bounce model and latencies are the plant's); a
-    mismatch is made by passing one."""
+    controller models the world it is in (its bounce model and latencies are the plant's, its
+    exploration seed the plant's seed); a mismatch is made by passing one."""
     plant_config = plant_config or SimPlantConfig()
     controller_config = controller_config or ControllerConfig(
-        model=plant_config.world, latency=plant_config.latency
+        model=plant_config.world, latency=plant_config.latency, seed=plant_config.seed
     )
     sim = build_simulated_plant(plant_config, meshcat=meshcat)
     builder = DiagramBuilder()

@@ -58,13 +58,15 @@ def test_the_loop_sees_decides_plans_and_hits(played):
         assert r.executed_collisions == 0 and r.controller_clamps == 0
         assert r.racket_tracking_error < 0.003  # m: the simulated arm follows the plan
         assert r.hit_prediction_error < 0.03  # m, the prediction the executed stroke used
-        # the tracker followed the return: its landing within a few centimetres of the truth,
-        # or (a short return it picked up only after the bounce) no estimate at all
+        # the tracker followed the return: its landing within centimetres of the truth, or (a
+        # short return it picked up only after the bounce) no estimate at all
         if r.returned or np.isfinite(r.landing_estimate_error):
-            assert r.landing_estimate_error < 0.05, r.landing_estimate_error
+            assert r.landing_estimate_error < 0.1, r.landing_estimate_error
         assert r.learned and np.all(np.isfinite(r.reward_params))
         assert r.sim_s > 0.5 and len(r.frame_cpu_ms) > 20
     assert agent.episodes_seen == len(results)
+    errors = [r.landing_estimate_error for r in results if np.isfinite(r.landing_estimate_error)]
+    assert len(errors) >= 2 and np.median(errors) < 0.03
 
 
 def test_a_run_is_deterministic_for_its_seed(robot, played):
