@@ -394,6 +394,16 @@ def scene_batch(states, t_end, h, prm, ev, statuses, outs):
         statuses[i] = fly(states[i], t_end, h, prm, ev, rk, rec, outs[i])
 
 
+@njit(cache=True)
+def scene_serial(states, t_end, h, prm, ev, statuses, outs):
+    """``scene_batch`` in the calling thread: for a few balls, where waking the thread pool
+    for every short period costs more than the flight itself."""
+    rk = np.zeros(RACKET_COLS)
+    for i in range(states.shape[0]):
+        rec = np.full((ev.shape[0], 4), np.nan)
+        statuses[i] = fly(states[i], t_end, h, prm, ev, rk, rec, outs[i])
+
+
 @njit(cache=True, parallel=True)
 def plane_batch(states, t_max, h, prm, ev, rec_all, outs, statuses):
     """Fly N balls with the events ``ev`` (per-ball records rec_all (N, K, 4)) for t_max."""

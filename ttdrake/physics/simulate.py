@@ -16,6 +16,9 @@ from ttdrake.physics import engine
 from ttdrake.physics.config import PhysicsConfig
 from ttdrake.physics.validate import as_batch, check_outside_table
 
+#: fewer balls than this fly in the calling thread (``engine.scene_serial``), not the thread pool
+SERIAL_BELOW = 16
+
 
 def _racket_row(p_TR: np.ndarray, R_TR: np.ndarray, v_TR: np.ndarray) -> np.ndarray:
     return np.concatenate([p_TR, v_TR, R_TR[:, 1], R_TR[:, 2]])
@@ -72,11 +75,12 @@ def trajectories(
     resting = np.zeros(n, dtype=bool)
     statuses = np.empty(n, dtype=np.int64)
     outs = np.zeros((n, engine.OUT_COLS))
+    batch = engine.scene_serial if n < SERIAL_BELOW else engine.scene_batch
     for i in range(1, m + 1):
         live = np.flatnonzero(~resting)
         if live.size:
             sub = np.ascontiguousarray(cur[live])
-            engine.scene_batch(
+            batch(
                 sub, sample_period, config.step, prm, ev, statuses[: live.size], outs[: live.size]
             )
             cur[live] = sub
