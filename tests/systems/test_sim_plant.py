@@ -216,3 +216,25 @@ def test_fast_cameras_project_the_ball_with_the_detectors_error_and_latency():
     rms = np.sqrt(np.mean(np.sum(np.square(errors), axis=1)))
     assert 0.3 < rms < 0.6, rms
     assert 0 < drops < 0.2 * frames
+
+
+@pytest.mark.parametrize("scenario", ["serve", "machine_oscillating", "recorded_rallies"])
+def test_every_scenarios_ball_reaches_its_hitting_state_from_its_start(scenario, request):
+    """The launcher puts ``start_state`` into BallFlight: flown with the world's physics for
+    ``hit_time`` it is at the scenario's hitting state (recorded balls start from their record,
+    their launch being unknown)."""
+    from ttdrake.physics.config import PhysicsConfig
+    from ttdrake.physics.simulate import fly_to_plane
+    from ttdrake.physics.table import HIT_PLANE_X
+    from ttdrake.systems.closed_loop import ScenarioBalls
+
+    overrides = {"physics": "realistic"}
+    if scenario == "recorded_rallies":
+        overrides["path"] = str(request.getfixturevalue("rallies_path"))
+    balls = ScenarioBalls(make_scenario(scenario, **overrides), seed=4)
+    for i in range(3):
+        d = balls.draw(i)
+        assert np.all(np.isfinite(d.start)) and np.isfinite(d.hit_time)
+        arrival = fly_to_plane(d.start, HIT_PLANE_X, PhysicsConfig.named("realistic"))
+        np.testing.assert_allclose(arrival.state[0], d.hit_state, atol=1e-9)
+        assert arrival.time[0] == pytest.approx(d.hit_time, abs=1e-9)
