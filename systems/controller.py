@@ -46,6 +46,10 @@ from ttdrake.systems.perception import add_perception
 from ttdrake.systems.sim_arm import SIM_LATENCY
 from ttdrake.systems.stroke_planner import StrokePlannerSystem
 
+#: s the last plan has to act before the hit, beyond the command latency and the decision delay:
+#: a re-aim of a few millimetres mid-swing still takes A2 (6.9 rad/s^2) about 0.1 s
+STOP_MARGIN_S = 0.13
+
 
 @dataclass
 class ControllerConfig:
@@ -61,7 +65,7 @@ class ControllerConfig:
     #: a decision this close to the hit keeps the action and re-aims the stroke (s)
     hold_action_s: float = 0.25
     #: no new decision this close to the predicted hit (s); None: the command latency plus the
-    #: decision delay plus 50 ms, so that the last plan still has time to act
+    #: decision delay plus STOP_MARGIN_S, so that the last plan still has time to act
     stop_before_hit_s: float | None = None
     fallback: bool = True  #: re-plan a rejected request at the nearest executable action
     explore: bool = True  #: the agent's warm-up and exploration noise (learning)
@@ -79,7 +83,7 @@ class ControllerConfig:
     def rule(self) -> DecisionRule:
         stop = self.stop_before_hit_s
         if stop is None:
-            stop = self.latency.command_latency_s + self.decision_delay_s + 0.05
+            stop = self.latency.command_latency_s + self.decision_delay_s + STOP_MARGIN_S
         return DecisionRule(
             change_sigma=self.change_sigma,
             min_interval_s=self.decision_delay_s,
