@@ -10,6 +10,12 @@ same). ``rolled_fraction`` is the share of feasible first plans that needed a ro
 ``feasible_fraction_other_seeds`` repeats the count on fresh hitting states (``--other-seeds``),
 which shows how much a 200-ball fraction varies.
 
+Worlds: the hitting states above come from the scenarios' default physics, the paper's elastic
+bounces. ``feasible_fraction_realistic`` (and ``_min``, ``_other_seeds``,
+``rejection_reasons_realistic``) counts the same draws (same seeds, first plans only) in the
+realistic world (``make_scenario(name, physics="realistic")``: table restitution 0.93 and
+friction), whose balls arrive lower at the hitting plane.
+
 RSI correction window: the planner keeps every stroke within +-90 deg of the ready pose, where
 RSI starts (``PlannerConfig.rsi_start``, ``rsi_window_rad``). ``rsi_window_rejections`` counts
 the first plans rejected for it (their final reason), ``window_violations`` the command samples
@@ -70,12 +76,16 @@ from ttdrake.scenarios import SCENARIO_NAMES
 REPLAN_BEFORE_HIT = 0.3  # s, when the refined prediction arrives (about the bounce)
 
 
-def hitting_states(name: str, n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(hit_state (n, 9), hit_time (n,), actions (n, 3)) for one scenario, seeded."""
+def hitting_states(
+    name: str, n: int, seed: int, physics: str | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(hit_state (n, 9), hit_time (n,), actions (n, 3)) for one scenario, seeded; ``physics``
+    names the world ("paper" or "realistic"; None: the scenario's default, the paper's)."""
     from ttdrake.scenarios import make_scenario
 
     rng = np.random.default_rng(seed)
-    balls = make_scenario(name).sample(rng, n)
+    overrides = {} if physics is None else {"physics": physics}
+    balls = make_scenario(name, **overrides).sample(rng, n)
     actions = np.stack(
         [
             rng.uniform(*ALPHA_RANGE, n),
@@ -253,6 +263,19 @@ def run(args: argparse.Namespace) -> dict:
         by_lead[f"{lead:.2f}"] = {
             name: feasibility(planner, s, np.full(len(s[0]), lead))[0] for name, s in states.items()
         }
+    # The realistic world: the same draws with the realistic table bounce (lower balls).
+    realistic, realistic_reasons, realistic_other = {}, {}, {}
+    for seed in [args.seed, *args.other_seeds]:
+        fractions = {}
+        for name in SCENARIO_NAMES:
+            s = hitting_states(name, args.balls, seed, "realistic")
+            fractions[name], why = feasibility(planner, s, s[1] - args.prediction_delay)
+            if seed == args.seed:
+                realistic_reasons[name] = why
+        if seed == args.seed:
+            realistic = fractions
+        else:
+            realistic_other[str(seed)] = fractions
     return {
         "plan_time_ms_median": float(np.median(times_ms)),
         "plan_time_ms_p95": float(np.percentile(times_ms, 95)),
@@ -286,6 +309,10 @@ def run(args: argparse.Namespace) -> dict:
         "lead_time_s_min_median_max": leads_used,
         "by_prediction_delay": by_delay,
         "by_fixed_lead_s": by_lead,
+        "feasible_fraction_realistic": realistic,
+        "feasible_fraction_realistic_min": min(realistic.values()),
+        "feasible_fraction_realistic_other_seeds": realistic_other,
+        "rejection_reasons_realistic": realistic_reasons,
         "control_period_s": CONTROL_PERIOD,
         "base_pose_p_TB_m": X_TB.translation().tolist(),
         "q_ready_rad": Q_READY.tolist(),

@@ -19,11 +19,11 @@ from ttdrake.kinematics.trajectory import JointState
 START = JointState(Q_READY)
 LEAD = 0.45  # s, the one-step problem's default plan lead
 
-# A realistic-bounce serve at the hitting plane (ttdrake.scenarios "serve", seed 0, ball 3,
-# rounded), and the face a policy asked for there at 2 m/s: too late by 0.25 s at that speed.
-P_BALL = np.array([-0.2, -0.282, 0.073])
-V_BALL = np.array([-2.19, -0.15, -1.72])
-ANGLES = np.deg2rad([-11.0, -23.0])
+# A realistic-bounce serve at the hitting plane (ttdrake.scenarios "serve", seed 0, ball 0,
+# rounded), and a face tilted up 20 deg: at 2 m/s too late by about 0.22 s from the ready pose.
+P_BALL = np.array([-0.2, -0.116, 0.183])
+V_BALL = np.array([-2.28, 0.12, -1.04])
+ANGLES = np.deg2rad([15.0, 20.0])
 
 
 def _request(speed: float, p=P_BALL, angles=ANGLES) -> StrokeRequest:

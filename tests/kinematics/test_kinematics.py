@@ -426,14 +426,14 @@ def test_blade_roll_search_rescues_strokes_without_changing_the_hit(model):
     assert rescued >= 3
 
 
-def _serve_requests(seed: int, n: int):
+def _serve_requests(seed: int, n: int, physics: str = "paper"):
     """n serve hitting states with uniform actions, started 0.10 s after the launch (as
-    benchmarks/planning.py draws them)."""
+    benchmarks/planning.py draws them), in the named world ("paper" or "realistic")."""
     from ttdrake.physics.racket import ALPHA_RANGE, BETA_RANGE, SPEED_RANGE
     from ttdrake.scenarios import make_scenario
 
     rng = np.random.default_rng(seed)
-    balls = make_scenario("serve").sample(rng, n)
+    balls = make_scenario("serve", physics=physics).sample(rng, n)
     hit, t_flight = np.asarray(balls.hit_state), np.asarray(balls.hit_time)
     actions = np.stack(
         [rng.uniform(*ALPHA_RANGE, n), rng.uniform(*BETA_RANGE, n), rng.uniform(*SPEED_RANGE, n)],
@@ -454,7 +454,8 @@ def test_rsi_window_rejects_strokes_that_leave_it_and_the_roll_search_finds_othe
     paper-roll plan that leaves the window is rejected naming the joint and its excursion (the
     number is the segment's exact extremum), the roll search plans it at another roll inside
     the window, and no accepted plan on 80 seeded serve draws leaves it (without the window,
-    some do)."""
+    some do). Realistic-world serves: their low balls are the ones that push the arm towards the
+    window's edge (seeds 1 and 2 hold a few such strokes from the ready pose)."""
     import re
 
     window = np.deg2rad(90.0)
@@ -468,7 +469,7 @@ def test_rsi_window_rejects_strokes_that_leave_it_and_the_roll_search_finds_othe
         r"(.+) \(window \+-90 deg\)"
     )
     rejected = outside_without = 0
-    for request in _serve_requests(0, 40) + _serve_requests(1, 40):
+    for request in _serve_requests(1, 40, "realistic") + _serve_requests(2, 40, "realistic"):
         plan = searching.plan(request, start, 0.0)
         if plan.feasible:
             q = _commands(plan)

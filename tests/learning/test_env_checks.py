@@ -91,7 +91,7 @@ def test_executable_strokes_replace_only_the_rejected_actions():
 
     config = EnvConfig(bounce="realistic", noise="robot", executable=True)
     problem = make_problem(config)
-    episodes = problem.sample(np.random.default_rng(11), 8)
+    episodes = problem.sample(np.random.default_rng(13), 8)
     asked = np.array([[0.2, -0.5, s] for s in (1.0, -0.2, 1.0, -0.2, 1.0, 0.9, -0.4, 1.0)])
     res = problem.execute(episodes, asked, np.random.default_rng(3))
     physical = action_to_physical(asked)

@@ -16,7 +16,7 @@ import numpy as np
 #: Ready pose (rad, A1..A6): forearm up, the racket upright above the wrist, the face towards the
 #: opponent. It is also the pose RSI starts from: the KRL program moves the arm there (PTP)
 #: before RSI_ON, so the +-90 deg correction window is centred on it.
-Q_READY = np.array([0.1048, 0.3474, -1.82, 0.0, 0.944, 0.0])
+Q_READY = np.array([0.1048, 0.138, -1.6106, -0.1047, 0.8393, -0.0785])
 
 #: The racket's L-bracket is pitched by this angle about y_6 (rad).
 RACKET_PITCH = float(np.deg2rad(25.0))

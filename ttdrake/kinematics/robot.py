@@ -13,32 +13,52 @@ Frames (monogram notation):
   ``RACKET_PITCH`` = 25 deg about y_6: R_6R = Ry(25 deg), p_6R = R_6R (0.03, 0, 0.15) m, so
   the face normal is the flange normal turned 25 deg towards -z_6.
 
-Base pose (choose, FACTS.md leaves it open): the robot stands on a 0.21 m plinth, centred
+Base pose (choose, FACTS.md leaves it open): the robot stands on a 0.13 m plinth, centred
 behind the robot's end line and facing the opponent (x_B = x_T), its A1 axis 0.78 m behind the
 end line (0.58 m behind the hitting plane x_T = -0.20 m, ``HIT_PLANE_X``), its base plate
-0.55 m below the table surface. The arm works "forearm up": the upper arm about horizontal, the
-forearm about vertical, the racket above the wrist on its L-bracket. Why: the A2 acceleration
-limit (6.9 rad/s^2, FACTS.md) is the bottleneck. With the forearm vertical, the racket's speed
-along x_T comes from A3 (and A1 for balls off the middle), whose limits are 4.5 times higher;
-A2 mainly sets the height. The earlier base (A1 0.75 m behind, plate 0.30 m below the surface,
-elbow up, forearm pointing down) made A2 carry the stroke: a 2 m/s stroke needed up to 4 rad/s
-on A2, more than a second of acceleration with its wind-up.
+0.63 m below the table surface (the A2 axis 0.23 m below it). The arm works "forearm up": the
+upper arm about horizontal, the forearm about vertical, the racket above the wrist on its
+L-bracket. Why: the A2 acceleration limit (6.9 rad/s^2, FACTS.md) is the bottleneck. With the
+forearm vertical, the racket's speed along x_T comes from A3 (and A1 for balls off the middle),
+whose limits are 4.5 times higher; A2 mainly sets the height. An earlier base (A1 0.75 m
+behind, plate 0.30 m below the surface, elbow up, forearm pointing down) made A2 carry the
+stroke: a 2 m/s stroke needed up to 4 rad/s on A2, more than a second of acceleration with its
+wind-up.
 
-How it was chosen: ``benchmarks/base_pose_scan.py`` plans the scenarios' hitting states (100
-per scenario, seed 7, not the planning benchmark's seed 0) with the full planner, including its
-search over blade rolls about the face normal (``PlannerConfig.roll_offsets_deg``), and scores a
-base position by the smallest feasible fraction over the scenarios plus a tenth of the mean.
-With the previous ready pose kept (benchmarks/results/base_pose_scan_fixed_ready.json, x_T
--0.72 .. -0.84 m, z_T -0.70 .. -0.45 m), raising the base from 0.70 to 0.55 m below the surface
-lifted the recorded rallies (their high balls, up to z_T 0.59 m and 0.6 m to the side, were out
-of reach or too late) from 0.80-0.83 to 0.90-0.94; at 0.50 and 0.45 m below, the serves' low
-balls suffered (0.81-0.95 and 0.66-0.82). With the ready pose tuned for each base by a
-coordinate search (steps of 6, 3 and 1.5 deg per joint; benchmarks/results/base_pose_scan.json,
-x_T -0.75 .. -0.81 m, z_T -0.60 and -0.55 m) the smallest fraction was 0.94-0.96; x_T -0.78 m,
-0.55 m below scored best (0.96; -0.81 m ties within 0.001).
-Earlier scans without the roll search (x_T -0.65 .. -0.85 m and z_T -0.65 .. -0.10 m with
-both elbow branches and an unpitched racket; x_T -0.72 .. -0.84 m and z_T -0.76 .. -0.60 m with
-the pitched one) never lifted the smallest fraction above 0.81.
+How it was chosen: ``benchmarks/base_pose_scan.py`` plans the scenarios' hitting states (100 per
+scenario and world, seed 7, not the planning benchmark's seed 0) in two worlds: the paper's
+elastic bounces (the scenarios' default physics) and the realistic table (``make_scenario(name,
+physics="realistic")``: restitution 0.93 and friction), whose balls arrive lower (the serve's
+z_T 5/50/95 percentiles at the hitting plane 0.056/0.092/0.16 m against 0.14/0.20/0.26 m). It
+plans with the full planner, including its search over blade rolls about the face normal
+(``PlannerConfig.roll_offsets_deg``) and the RSI correction window (+-90 deg) centred on the
+candidate ready pose (RSI starts there), and scores a base by the smallest feasible fraction
+over the 7 scenarios x 2 worlds plus a tenth of the mean. The previous base (plate 0.55 m below
+the surface, ready pose A2 20 deg, A3 -104 deg, tuned on the paper world only) scored 0.79
+there: the realistic serve, whose rejected low balls mostly left the RSI window; on that base a
+re-tuned ready pose (one 6 deg pass) reached 0.90. A coarse grid
+(benchmarks/results/base_pose_scan_coarse.json: x_T -0.72, -0.78, -0.84 m, plate 0.55 to 0.75 m
+below the surface in steps of 0.05 m, one 6 deg pass of the ready-pose search; 23 min on one
+core) put the best plates 0.60 to 0.65 m below (smallest fraction 0.91-0.95, x_T -0.78 m best at
+both; 0.78-0.93 at 0.55 m below); from 0.60 m down the smallest fraction is the paper world's
+recorded rallies, which fall as the base goes lower (0.83-0.92 at 0.70 m, 0.75-0.91 at 0.75 m
+below): their high balls (z_T above 0.45 m, up to 0.59 m) are the ones mostly rejected, too
+late. The refinement (benchmarks/results/base_pose_scan.json: x_T -0.75, -0.78, -0.81 m, plate
+0.57, 0.60, 0.63, 0.66 m below, steps of 6, 3 and 1.5 deg per joint from the nearest coarse
+base's ready pose; 18 min) gave 0.93-0.95 everywhere, always the paper world's rallies; x_T
+-0.78 m, 0.63 m below scored best (objective 1.0486, smallest 0.95; the realistic serve 0.99),
+with -0.78 m / 0.60 m and -0.81 m / 0.60 m within 0.0003. On 200 fresh states per scenario and
+world (seed 11, benchmarks/results/base_pose_scan_check.json, ready poses as tuned) the three
+scored 0.93, 0.92 and 0.94 (-0.81 m / 0.63 m also 0.94), within a 200-ball fraction's spread
+(about +-0.02), so the scan's best was kept. The plate stays 0.13 m above the floor (at z_T
+-0.76 m).
+
+Earlier scans planned the paper world only. With the roll search but without the RSI window they
+had chosen 0.55 m below (plates 0.45 to 0.70 m below;
+benchmarks/results/base_pose_scan_fixed_ready.json keeps the ready pose of that time fixed);
+without the roll search (x_T -0.65 .. -0.85 m, z_T -0.65 .. -0.10 m with both elbow branches and
+an unpitched racket; x_T -0.72 .. -0.84 m, z_T -0.76 .. -0.60 m with the pitched one) the
+smallest fraction never rose above 0.81.
 
 Racket pitch (choose): with the face parallel to the flange, a face tilted down by the paper's
 beta < -24 deg needs A5 beyond its 120 deg limit with the forearm up, and the only branch left
@@ -47,10 +67,12 @@ ready pose re-tuned for each (benchmarks/planning.py's hitting states, uniform a
 roll only, the base 0.65 m below the surface) gave the smallest feasible fraction over the
 scenarios 0.745 at 0 deg, 0.55 at -25, 0.775-0.795 at 25, 0.785 at 32 and 0.765 at 40 deg.
 
-Ready pose (choose): forearm up, racket upright in front of the wrist; A1 at +6 deg (the arm
-turned a little towards -y_T, where the recorded rallies' hardest balls come), A2 at 20 deg and
-A3 at -104 deg, a little behind the typical hit so that they can build their hit speed, A5 at
-54 deg for the pitched racket. Tuned with the base pose above.
+Ready pose (choose): forearm up, racket upright in front of the wrist, 0.04 m behind the
+hitting plane and 0.33 m above the surface; A1 at +6 deg (the arm turned a little towards
+-y_T, where the recorded rallies' hardest balls come), A2 at 7.9 deg and A3 at -92.3 deg (the
+upper arm about horizontal, the forearm about vertical), A4 at -6 deg, A5 at 48.1 deg for the
+pitched racket and A6 at -4.5 deg. Tuned with the base pose above by the scan's coordinate
+search, with the RSI window centred on it.
 """
 
 from __future__ import annotations
@@ -86,10 +108,10 @@ QDD_MAX = np.array([21.7, 6.9, 31.4, 133.0, 136.0, 268.0])  # rad/s^2
 # from zero to its limit in 20 ms. Finite jerk keeps the 4 ms command stream smooth.
 QDDD_MAX = 50.0 * QDD_MAX  # rad/s^3
 
-# Base pose (see the module docstring): A1 axis 0.78 m behind the end line, base plate 0.55 m below
-# the table surface on a 0.21 m plinth, facing the opponent.
+# Base pose (see the module docstring): A1 axis 0.78 m behind the end line, base plate 0.63 m below
+# the table surface on a 0.13 m plinth, facing the opponent.
 BASE_X = -0.78  # m, x_T of the A1 axis
-BASE_Z = -0.55  # m, z_T of the base plate (the floor is at -TABLE_HEIGHT = -0.76 m)
+BASE_Z = -0.63  # m, z_T of the base plate (the floor is at -TABLE_HEIGHT = -0.76 m)
 X_TB = RigidTransform(RotationMatrix(), np.array([BASE_X, 0.0, BASE_Z]))
 PEDESTAL_SIZE = (0.40, 0.40)  # m, footprint of the pedestal box under the base (x_B, y_B)
 
