@@ -60,7 +60,7 @@ class ControllerConfig:
     latency: LatencyConfig = field(default_factory=lambda: SIM_LATENCY)  #: camera and command
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     goal: tuple[float, float] = (2.0, 0.0)  #: desired landing point (m), until set per ball
-    decision_delay_s: float = 0.04  #: the decision worker's budget for act() + plan (s)
+    decision_delay_s: float = 0.03  #: the decision worker's budget for act() + plan (s)
     change_sigma: float = 2.0  #: decide again when the prediction moved by this many sigma
     #: a decision this close to the hit keeps the action and re-aims the stroke (s)
     hold_action_s: float = 0.25
