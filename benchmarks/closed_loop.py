@@ -28,7 +28,9 @@ Figures (means over seeds at the top level, each seed's under ``per_seed``):
   the first estimate to the hit (detection or triangulation, tracker, hit prediction, the
   policy's decision check); ``decision_latency_ms_p99``: a decision's CPU time (act() + plan),
   the time the decision worker needs from a new prediction to a committed plan;
-  ``decision_budget_ms`` and ``decision_overrun_fraction`` (decisions over it);
+  ``decision_budget_ms`` and ``decision_overrun_fraction`` (decisions over it), also among the
+  decisions whose plan was committed (``committed_decision_overrun_fraction``: only those act
+  too early in the simulation when they overrun; a rejected one changes nothing);
 - ``sim_s_per_episode`` (launch to the landing of the return), ``wall_s_per_episode_no_render``
   (the same span on the wall clock), ``train_s_per_episode`` (between balls),
   ``wall_s_per_episode_render`` (a short run with rendered cameras, seed 0);
@@ -126,6 +128,15 @@ def run_env(seed: int, episodes: int, plan_lead_s: float) -> list[float]:
     return errors
 
 
+def _reasons(reasons) -> dict[str, int]:
+    """Rejection reasons by their kind (the text before the first number or colon)."""
+    out: dict[str, int] = {}
+    for reason in reasons:
+        kind = reason.split(":")[0].split(" (")[0].strip() or "(none)"
+        out[kind] = out.get(kind, 0) + 1
+    return out
+
+
 def _median(values) -> float:
     v = np.asarray([x for x in values if np.isfinite(x)], dtype=float)
     return float(np.median(v)) if v.size else float("nan")
@@ -135,12 +146,16 @@ def summarise(results: list[EpisodeResult], decision_budget_ms: float) -> dict:
     last = results[-50:]
     frames = np.concatenate([r.frame_cpu_ms for r in results if r.frame_cpu_ms] or [[np.nan]])
     decisions = np.concatenate([r.decision_cpu_ms for r in results if r.decision_cpu_ms] or [[]])
+    committed = np.concatenate(
+        [r.committed_decision_cpu_ms for r in results if r.committed_decision_cpu_ms] or [[]]
+    )
     leads = [r.first_plan_lead_s for r in results if r.stroked]
     return {
         "last50_error_mm": 1e3 * float(np.mean([r.goal_error for r in last])),
         "last50_return_rate": float(np.mean([r.returned for r in last])),
         "stroke_accepted_fraction_last50": float(np.mean([r.accepted for r in last])),
         "fallback_fraction_last50": float(np.mean([r.fallback for r in last])),
+        "final_rejections_last50": _reasons(r.reason for r in last if not r.accepted),
         "miss_fraction": float(np.mean([not r.hit for r in results])),
         "executed_collisions": int(sum(r.executed_collisions for r in results)),
         "controller_clamps": int(sum(r.controller_clamps for r in results)),
@@ -159,6 +174,9 @@ def summarise(results: list[EpisodeResult], decision_budget_ms: float) -> dict:
         "decision_latency_ms_p99": float(np.percentile(decisions, 99)),
         "decision_budget_ms": decision_budget_ms,
         "decision_overrun_fraction": float(np.mean(decisions > decision_budget_ms)),
+        "committed_decision_overrun_fraction": float(
+            np.mean(committed > decision_budget_ms) if committed.size else 0.0
+        ),
         "decisions_per_ball": float(np.mean([r.decisions for r in results])),
         "sim_s_per_episode": float(np.mean([r.sim_s for r in results])),
         "wall_s_per_episode_no_render": float(np.mean([r.wall_s for r in results])),
@@ -217,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{summary['env_last50_error_mm']:.1f} mm)",
             flush=True,
         )
-    keys = [k for k, v in next(iter(per_seed.values())).items() if not isinstance(v, list)]
+    keys = [k for k, v in next(iter(per_seed.values())).items() if isinstance(v, int | float)]
     out = {k: float(np.mean([s[k] for s in per_seed.values()])) for k in keys}
     out["executed_collisions"] = int(sum(s["executed_collisions"] for s in per_seed.values()))
     render = run_diagram(args.seeds[0], args.render_episodes, robot, cameras="rendered")

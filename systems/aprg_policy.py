@@ -21,7 +21,9 @@ worked on (``min_interval_s``: the decision worker is one thread) and not in the
 before the hit (``stop_before_hit_s``: the arm is committed then). Shortly before the hit
 (``hold_action_s``) a decision keeps the action in force and only re-aims it at the refined
 hitting state: the arm is then deep in its swing, able to shift the racket by centimetres but
-not to take up a new racket speed and face.
+not to take up a new racket speed and face. Where the planner had to lower the racket speed
+of a ball's stroke to reach the hit in time (its nearest executable action), later decisions
+about that ball ask for at most that speed.
 
 Every decision is appended to the context's decision log (:class:`Decision`: time, the
 prediction, the goal and the action), which the episode monitor reads to tell which prediction
@@ -199,6 +201,21 @@ class AprgPolicy(LeafSystem):
                 return x[6:9].copy()
         return last.action.copy()
 
+    def _within_reach(self, context: Context, last: Decision, action: np.ndarray) -> np.ndarray:
+        """``action`` with its racket speed capped at the speed the planner could execute for
+        this ball, where it had to lower the speed it was asked for (the arm cannot reach the
+        hit in time faster): a refinement then asks for a stroke the arm can make instead of
+        another search for one."""
+        if not self._executed.HasValue(context):
+            return action
+        x = np.asarray(self._executed.Eval(context), dtype=float)
+        if not np.all(np.isfinite(x)) or abs(x[9] - last.prediction[1]) >= 0.1:
+            return action
+        if x[8] < last.action[2] - 1e-9:
+            action = np.array(action, dtype=float)
+            action[2] = min(action[2], x[8])
+        return action
+
     def clear_decisions(self, context: Context) -> None:
         """Empty the decision log (between balls)."""
         context.get_mutable_abstract_state(self._log).set_value(())
@@ -230,6 +247,8 @@ class AprgPolicy(LeafSystem):
             action = agent.act(hit_state, goal, explore=True, rng=rng)
         else:
             action = agent.act(hit_state, goal, explore=False)
+        if log:
+            action = self._within_reach(context, log[-1], action)
         cpu = time.thread_time() - t1
         if self._meter is not None:
             self._meter.add("policy_act", t, cpu)

@@ -81,6 +81,7 @@ class EpisodeResult:
     controller_clamps: int = 0  #: cycles the simulated controller clamped a correction
     frame_cpu_ms: list[float] = field(default_factory=list)  #: per camera frame, to the hit
     decision_cpu_ms: list[float] = field(default_factory=list)  #: per decision, act + plan
+    committed_decision_cpu_ms: list[float] = field(default_factory=list)  #: ... plan committed
     sim_s: float = float("nan")  #: s, launch to the landing of the return
     wall_s: float = float("nan")  #: s, the same span on the wall clock
     train_s: float = 0.0  #: s, observe + train + set_agent
@@ -196,6 +197,9 @@ def _executed(loop: ClosedLoop, result: EpisodeResult) -> object | None:
     act_cpu = {d.stroke.tobytes(): d.cpu_s for d in decisions}
     result.decision_cpu_ms = [
         1e3 * (r.cpu_s + act_cpu.get(r.request.tobytes(), 0.0)) for r in records
+    ]
+    result.committed_decision_cpu_ms = [
+        c for c, r in zip(result.decision_cpu_ms, records, strict=True) if r.feasible
     ]
     if not decisions:
         result.reason = "no decision: the ball was never predicted"

@@ -64,6 +64,10 @@ from ttdrake.kinematics.planner import (
 from ttdrake.kinematics.robot import NUM_JOINTS, Q_READY
 from ttdrake.kinematics.trajectory import JointState, JointTrajectory
 
+#: (full plans, hit screens) a fallback search may spend: about 40 ms when it finds nothing (a
+#: late refinement the arm can no longer make), well within the decision's budget when it does
+FALLBACK_BUDGET = (3, 12)
+
 
 @dataclass(frozen=True)
 class PlanRecord:
@@ -177,9 +181,12 @@ class StrokePlannerSystem(LeafSystem):
 
     def _plan(self, request: StrokeRequest, start: JointState, t_start: float, q_guess):
         if self._fallback:
-            from ttdrake.kinematics.executable import nearest_executable
+            from ttdrake.kinematics.executable import search_executable
 
-            return nearest_executable(self._planner, request, start, t_start, q_guess)
+            plans, screens = FALLBACK_BUDGET
+            return search_executable(
+                self._planner, request, start, t_start, q_guess, plans, screens
+            ).plan
         return self._planner.plan(request, start, t_start, q_guess)
 
     def _update(self, context: Context, state: State) -> None:

@@ -24,7 +24,7 @@ from ttdrake.systems.episodes import run_episodes
 from ttdrake.systems.sim_plant import SimPlantConfig
 from ttdrake.systems.stroke_planner import StrokePlannerSystem
 
-TIMING = ("frame_cpu_ms", "decision_cpu_ms", "wall_s", "train_s")
+TIMING = ("frame_cpu_ms", "decision_cpu_ms", "committed_decision_cpu_ms", "wall_s", "train_s")
 
 
 @pytest.fixture(scope="module")
