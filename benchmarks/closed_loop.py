@@ -71,7 +71,8 @@ from ttdrake.systems.episodes import EpisodeResult, run_episodes
 from ttdrake.systems.sim_plant import SimPlantConfig
 
 RESULTS = Path(__file__).resolve().parent / "results"
-SCENARIO, WORLD = "serve", "realistic"
+SCENARIO = "serve"
+WORLD = "realistic"  # --world paper: the paper's elastic bounces (another results file)
 
 
 def agent_config(seed: int):
@@ -214,8 +215,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=200)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--render-episodes", type=int, default=2)
-    parser.add_argument("--out", type=Path, default=RESULTS / "closed_loop.json")
+    parser.add_argument("--world", choices=("realistic", "paper"), default="realistic")
+    parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--no-extras", action="store_true", help="skip rendered and calibrated")
     args = parser.parse_args(argv)
+    global WORLD
+    WORLD = args.world
+    if args.out is None:
+        name = "closed_loop.json" if WORLD == "realistic" else f"closed_loop_{WORLD}_world.json"
+        args.out = RESULTS / name
     torch.set_num_threads(1)
     robot = build_robot_model()
     t_start = time.perf_counter()
@@ -238,22 +246,25 @@ def main(argv: list[str] | None = None) -> int:
     keys = [k for k, v in next(iter(per_seed.values())).items() if isinstance(v, int | float)]
     out = {k: float(np.mean([s[k] for s in per_seed.values()])) for k in keys}
     out["executed_collisions"] = int(sum(s["executed_collisions"] for s in per_seed.values()))
-    render = run_diagram(args.seeds[0], args.render_episodes, robot, cameras="rendered")
-    out["wall_s_per_episode_render"] = float(np.mean([r.wall_s for r in render]))
-    out["sim_s_per_episode_render"] = float(np.mean([r.sim_s for r in render]))
-    calibrated = run_diagram(args.seeds[0], args.episodes, robot, controller_rig=calibrated_rig(0))
-    out["calibrated_cameras"] = {
-        "last50_error_mm": 1e3 * float(np.mean([r.goal_error for r in calibrated[-50:]])),
-        "seed": args.seeds[0],
-    }
+    if not args.no_extras:
+        render = run_diagram(args.seeds[0], args.render_episodes, robot, cameras="rendered")
+        out["wall_s_per_episode_render"] = float(np.mean([r.wall_s for r in render]))
+        out["sim_s_per_episode_render"] = float(np.mean([r.sim_s for r in render]))
+        rig = calibrated_rig(0)
+        calibrated = run_diagram(args.seeds[0], args.episodes, robot, controller_rig=rig)
+        out["calibrated_cameras"] = {
+            "last50_error_mm": 1e3 * float(np.mean([r.goal_error for r in calibrated[-50:]])),
+            "seed": args.seeds[0],
+        }
     out["per_seed"] = per_seed
+    accepted = out["stroke_accepted_fraction_last50"]
+    wall, sim = out["wall_s_per_episode_no_render"], out["sim_s_per_episode"]
     out["targets"] = {
         "last50_error_mm <= 2.5 * env_last50_error_mm": out["last50_error_mm"]
         <= 2.5 * out["env_last50_error_mm"],
-        "stroke_accepted_fraction_last50 >= 0.9": out["stroke_accepted_fraction_last50"] >= 0.9,
+        "stroke_accepted_fraction_last50 >= 0.9": accepted >= 0.9,
         "executed_collisions == 0": out["executed_collisions"] == 0,
-        "wall_s_per_episode_no_render <= sim_s_per_episode": out["wall_s_per_episode_no_render"]
-        <= out["sim_s_per_episode"],
+        "wall_s_per_episode_no_render <= sim_s_per_episode": wall <= sim,
         "controller_cpu_ms_p99 <= 6.7": out["controller_cpu_ms_p99"] <= 6.7,
     }
     out["setup"] = {

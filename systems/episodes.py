@@ -183,7 +183,7 @@ def _truth_outcome(
         "t_land": t_state + (out.landing_time[0] if np.isfinite(out.landing_time[0]) else 1.0),
         "t_contact": t_contact,
         "x_contact": x_contact,
-        "crossing": _plane_crossing(times[: k if k is not None else len(times)], truth),
+        "crossing": _plane_crossing(times[:k], truth[:k]) if k is not None else None,
     }
 
 
