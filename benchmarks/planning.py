@@ -35,6 +35,19 @@ the time left when the ball bounces on the robot's half (planning only then).
 in y and z, hit time off by N(0, 10 ms)); 0.3 s before the hit (about the bounce) the stroke is
 re-planned on the true state from the commanded state at that instant; feasible if both plans are.
 
+Wind-up strokes (``PlannerConfig.wind_up``, the default: ``ttdrake.kinematics.wind_up``):
+``wind_up_fraction`` is the share of feasible first plans that are wind-ups (the rest did not
+have the lead for one, or it failed a check, and are the single segment). ``late_refinement``
+measures the re-plan they are for, per world ("paper", "realistic") and scenario, on the same
+draws: a first plan from the ready pose at rest 0.8 s before the hit, then, 0.25 s before the
+hit, the hit point moved by 2 cm in the hitting plane (a uniform direction in y_T, z_T) and the
+hit time by 15 ms (a random sign), planned from the commanded state then (the closed loop's
+refinement after the serve's bounce). ``late_refinement_feasible_fraction`` is the share of the
+feasible first plans whose refinement is accepted, ``..._without_wind_up`` the same with
+``wind_up=False``; ``late_refinement_first_plan_fraction`` (and ``_without_wind_up``) the
+feasible first plans, ``late_refinement_wind_up_fraction`` the wind-ups among them, and
+``late_refinement_plan_time_ms`` the median and p95 wall-clock time of the refinements.
+
 Per plan: wall-clock time of ``StrokePlanner.plan`` (IK + trajectory + all checks; run the script
 on one core: ``taskset -c 0``, ``NUMBA_NUM_THREADS=1``), and its CPU time (thread time), which a
 shared, loaded machine does not inflate with preemption (``load_average_at_end`` records the
@@ -74,6 +87,9 @@ from ttdrake.physics.racket import ALPHA_RANGE, BETA_RANGE, SPEED_RANGE
 from ttdrake.scenarios import SCENARIO_NAMES
 
 REPLAN_BEFORE_HIT = 0.3  # s, when the refined prediction arrives (about the bounce)
+# The late refinement: first plan LEAD s before the hit, refined BEFORE s before it, the hit
+# point moved by MOVED m in the hitting plane and the hit time by SHIFT s (random sign).
+LATE_REFINEMENT = {"lead_s": 0.8, "before_hit_s": 0.25, "moved_m": 0.02, "time_shift_s": 0.015}
 
 
 def hitting_states(
@@ -141,6 +157,41 @@ def feasibility(planner: StrokePlanner, states, leads: np.ndarray) -> tuple[floa
     return ok / max(len(hit), 1), why
 
 
+def late_refinement(planner: StrokePlanner, states, seed: int) -> dict:
+    """The late refinement (``LATE_REFINEMENT``, see the module docstring) on one scenario's
+    hitting states: counts of first plans, wind-ups among them and accepted refinements, the
+    refinements' plan times (ms) and their rejection reasons."""
+    hit, _, actions = states
+    lead, before = LATE_REFINEMENT["lead_s"], LATE_REFINEMENT["before_hit_s"]
+    rng = np.random.default_rng(seed)
+    angle = rng.uniform(0.0, 2.0 * np.pi, len(hit))
+    sign = rng.choice([-1.0, 1.0], len(hit))
+    start, t_re = JointState(Q_READY), lead - before
+    firsts = winds = accepted = 0
+    times_ms, why = [], {}
+    for i in range(len(hit)):
+        first = planner.plan(StrokeRequest(hit[i, :3], hit[i, 3:6], actions[i], lead), start, 0)
+        if not first.feasible:
+            continue
+        firsts += 1
+        winds += first.q_wind is not None
+        shift = LATE_REFINEMENT["moved_m"] * np.array([0.0, np.cos(angle[i]), np.sin(angle[i])])
+        refined = StrokeRequest(
+            hit[i, :3] + shift,
+            hit[i, 3:6],
+            actions[i],
+            lead + sign[i] * LATE_REFINEMENT["time_shift_s"],
+        )
+        tic = time.perf_counter()
+        second = planner.plan(refined, first.trajectory.sample(t_re), t_re, first.q_hit)
+        times_ms.append(1e3 * (time.perf_counter() - tic))
+        accepted += second.feasible
+        if not second.feasible:
+            key = _reason_key(second.reason)
+            why[key] = why.get(key, 0) + 1
+    return {"firsts": firsts, "winds": winds, "accepted": accepted, "ms": times_ms, "why": why}
+
+
 def run(args: argparse.Namespace) -> dict:
     planner = StrokePlanner(config=PlannerConfig())
     start = JointState(Q_READY)
@@ -154,7 +205,7 @@ def run(args: argparse.Namespace) -> dict:
     pos_err, ang_err, vel_err = [0.0], [0.0], [0.0]
     violations = collisions = 0
     feasible, replan, reasons, replan_reasons, leads_used = {}, {}, {}, {}, {}
-    rolled_fraction, window_rejections = {}, {}
+    rolled_fraction, window_rejections, wind_up_fraction = {}, {}, {}
     window_violations = 0
     window = planner.config.rsi_window_rad
 
@@ -164,7 +215,7 @@ def run(args: argparse.Namespace) -> dict:
     for name, (hit, t_flight, actions) in states.items():
         leads = t_flight - args.prediction_delay
         leads_used[name] = [float(np.min(leads)), float(np.median(leads)), float(np.max(leads))]
-        ok, why, rolled = 0, {}, 0
+        ok, why, rolled, winds = 0, {}, 0, 0
         ok_re, why_re = 0, {}
         for i in range(len(hit)):
             request = StrokeRequest(hit[i, :3], hit[i, 3:6], actions[i], leads[i])
@@ -183,6 +234,7 @@ def run(args: argparse.Namespace) -> dict:
                 times_feasible_ms.append(dt_ms)
                 ok += 1
                 rolled += plan.roll != 0.0
+                winds += plan.q_wind is not None
                 e = executed_error(planner, plan, 0.0)
                 pos_err.append(e[0])
                 ang_err.append(e[1])
@@ -225,6 +277,7 @@ def run(args: argparse.Namespace) -> dict:
         feasible[name] = ok / len(hit)
         window_rejections.setdefault(name, 0)
         rolled_fraction[name] = rolled / max(ok, 1)
+        wind_up_fraction[name] = winds / max(ok, 1)
         replan[name] = ok_re / len(hit)
         reasons[name] = why
         replan_reasons[name] = why_re
@@ -265,6 +318,7 @@ def run(args: argparse.Namespace) -> dict:
         }
     # The realistic world: the same draws with the realistic table bounce (lower balls).
     realistic, realistic_reasons, realistic_other = {}, {}, {}
+    realistic_states = {}
     for seed in [args.seed, *args.other_seeds]:
         fractions = {}
         for name in SCENARIO_NAMES:
@@ -272,10 +326,31 @@ def run(args: argparse.Namespace) -> dict:
             fractions[name], why = feasibility(planner, s, s[1] - args.prediction_delay)
             if seed == args.seed:
                 realistic_reasons[name] = why
+                realistic_states[name] = s
         if seed == args.seed:
             realistic = fractions
         else:
             realistic_other[str(seed)] = fractions
+    # The late refinement, with and without the wind-up, in both worlds.
+    without_wind_up = StrokePlanner(planner.model, PlannerConfig(wind_up=False))
+    late: dict[str, dict] = {}
+    for world, world_states in (("paper", states), ("realistic", realistic_states)):
+        for k, (name, s) in enumerate(world_states.items()):
+            for key, p in (("wind_up", planner), ("without", without_wind_up)):
+                seed = [args.seed, 2, k, int(world == "realistic")]
+                late.setdefault(key, {}).setdefault(world, {})[name] = late_refinement(p, s, seed)
+
+    def late_fraction(key: str, count: str, of: str | None = "firsts") -> dict:
+        """{world: {scenario: the count / ``of`` (None: per hitting state)}} of ``late[key]``."""
+        return {
+            world: {name: r[count] / max(r[of] if of else args.balls, 1) for name, r in per.items()}
+            for world, per in late[key].items()
+        }
+
+    def late_times(key: str) -> list[float]:
+        ms = [t for per in late[key].values() for r in per.values() for t in r["ms"]]
+        return [float(np.median(ms)), float(np.percentile(ms, 95))]
+
     return {
         "plan_time_ms_median": float(np.median(times_ms)),
         "plan_time_ms_p95": float(np.percentile(times_ms, 95)),
@@ -313,6 +388,21 @@ def run(args: argparse.Namespace) -> dict:
         "feasible_fraction_realistic_min": min(realistic.values()),
         "feasible_fraction_realistic_other_seeds": realistic_other,
         "rejection_reasons_realistic": realistic_reasons,
+        "wind_up_fraction": wind_up_fraction,
+        "late_refinement_setup": LATE_REFINEMENT,
+        "late_refinement_feasible_fraction": late_fraction("wind_up", "accepted"),
+        "late_refinement_feasible_fraction_without_wind_up": late_fraction("without", "accepted"),
+        "late_refinement_first_plan_fraction": late_fraction("wind_up", "firsts", None),
+        "late_refinement_first_plan_fraction_without_wind_up": late_fraction(
+            "without", "firsts", None
+        ),
+        "late_refinement_wind_up_fraction": late_fraction("wind_up", "winds"),
+        "late_refinement_plan_time_ms_median_p95": late_times("wind_up"),
+        "late_refinement_plan_time_ms_median_p95_without_wind_up": late_times("without"),
+        "late_refinement_rejection_reasons": {
+            world: {name: r["why"] for name, r in per.items()}
+            for world, per in late["wind_up"].items()
+        },
         "control_period_s": CONTROL_PERIOD,
         "base_pose_p_TB_m": X_TB.translation().tolist(),
         "q_ready_rad": Q_READY.tolist(),

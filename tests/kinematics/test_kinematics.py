@@ -377,7 +377,8 @@ def test_follow_through_brakes_each_joint_over_its_shortest_distance():
 def test_blade_roll_search_rescues_strokes_without_changing_the_hit(model):
     """Rolling the blade about its normal (on top of the paper's gamma) moves the wrist but not
     the bounce: the rolled plans hit with the paper's normal, blade centre and racket velocity,
-    and the search only ever adds feasible strokes to those of the paper's roll."""
+    and the search only ever adds feasible strokes to those of the paper's roll (or turns a
+    single-segment stroke into a wind-up at another roll)."""
     from ttdrake.kinematics.planner import racket_target
     from ttdrake.physics.racket import ALPHA_RANGE, BETA_RANGE, SPEED_RANGE
     from ttdrake.scenarios import make_scenario
@@ -403,7 +404,10 @@ def test_blade_roll_search_rescues_strokes_without_changing_the_hit(model):
         base = paper_only.plan(request, start, 0.0)
         plan = searching.plan(request, start, 0.0)
         if base.feasible:
-            assert plan.feasible and plan.roll == 0.0
+            # the same roll, unless the search found a wind-up stroke at another roll where
+            # the paper's roll has only the single segment (a wind-up at any roll comes first)
+            assert plan.feasible
+            assert plan.roll == 0.0 or (plan.q_wind is not None and base.q_wind is None)
             continue
         if not plan.feasible:
             assert "every other blade roll" in plan.reason

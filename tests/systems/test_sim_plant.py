@@ -168,19 +168,23 @@ def _play_stroke(scenario: str, seed: int, latency_s: float, world: str = "reali
 def test_the_arm_returns_the_ball_as_the_ideal_racket_does_when_on_time(scenario, seed):
     """The arm's executed stroke (the planner's trajectory through the simulated controller,
     the racket pose and contact-point velocity from its joints at every 1 ms) returns the ball
-    to within millimetres of the one-step environment's idealised racket; the same
-    stroke 12 ms late (the planner told the plant has no latency) returns it elsewhere."""
+    to within millimetres of the one-step environment's idealised racket; the same stroke
+    12 ms late (the planner told the plant has no latency) or 12 ms early (told twice the
+    latency) returns it elsewhere. (The wind-up's swing reaches the hit velocity with no
+    acceleration left, so the racket state changes little over 12 ms: the landing moves by
+    millimetres to centimetres, most where the racket arrives early.)"""
     want, got = _play_stroke(scenario, seed, SIM_LATENCY.command_latency_s)
     assert got is not None and bool(got.returned[0]) == bool(want.returned[0])
     on_time = np.linalg.norm(got.landing_point[0] - want.landing_point[0])
     assert on_time < 0.005, on_time  # m
-    want_late, got_late = _play_stroke(scenario, seed, 0.0)
-    late = (
-        np.inf
-        if got_late is None
-        else np.linalg.norm(got_late.landing_point[0] - want_late.landing_point[0])
-    )
-    assert late > 4.0 * on_time and late > 0.01, (late, on_time)
+    for latency_s in (0.0, 2.0 * SIM_LATENCY.command_latency_s):
+        want_off, got_off = _play_stroke(scenario, seed, latency_s)
+        off = (
+            np.inf
+            if got_off is None
+            else np.linalg.norm(got_off.landing_point[0] - want_off.landing_point[0])
+        )
+        assert off > 3.0 * on_time and off > 0.005, (latency_s, off, on_time)
 
 
 def test_fast_cameras_project_the_ball_with_the_detectors_error_and_latency():

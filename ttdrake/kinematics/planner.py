@@ -9,9 +9,11 @@ One ``plan`` call:
    ``ik_polish``) and the hit joint velocity qd_hit = J^-1 V_TR, where V_TR may add a spin
    about the face normal of at most ``max_normal_spin`` (it changes neither the normal nor the
    face's normal velocity anywhere on the blade) chosen to spare the slow A2;
-3. Ruckig (or KTO, ``PlannerConfig.trajectory_backend``) segments: current state ->
-   (q_hit, qd_hit, 0) in exactly the time left until the hit,
-   follow-through to rest, return to the ready pose;
+3. segments (Ruckig, or KTO: ``PlannerConfig.trajectory_backend``) from the current state to
+   (q_hit, qd_hit, 0) in exactly the time left: a wind-up stroke (``ttdrake.kinematics.wind_up``:
+   time-optimal to rest at a wind-up pose, a hold, a swing of fixed length) or, where it does not
+   fit the time left or fails a check, one segment; then the follow-through to rest and the
+   return to the ready pose;
 4. checks on the 4 ms command grid (the samples the controller receives): joint position,
    velocity and acceleration limits, the RSI correction window, and collisions (arm, racket,
    pedestal, table, net, floor): SceneGraph's verdict on every sample, queried only where the
@@ -29,15 +31,18 @@ blade rolled about its face normal by each of ``PlannerConfig.roll_offsets_deg``
 first stroke that passes is taken (``StrokePlan.roll``). The roll moves the flange on a circle
 about the blade centre, so the wrist, the arm's configuration and the time the hit needs change,
 while the normal, the contact point and the racket velocity, and so the ball's bounce, do not.
+So the search tries the wind-up at every roll before the single segment at every roll (the
+search without the wind-up: nothing it plans is lost).
 
-``screen_hit`` runs the steps up to the hit only (IK, hit velocity, the segment to the hit and
-its extrema, over the same roll search): a necessary condition for a plan, and cheaper, for
+``screen_hit`` runs the steps up to the hit only (IK, hit velocity, the segments to the hit and
+their extrema, over the same rolls and strokes): a necessary condition for a plan, and cheaper, for
 searches over actions (``ttdrake.kinematics.executable``). The planner remembers its last IK
 solutions: the pose does not depend on the racket speed, so such a search solves each pose once.
 
 A stroke that fails any step is rejected with a reason and no trajectory: the caller keeps the
 previous (checked) trajectory or holds the arm. Re-planning with a refined hit prediction is the
-same call with the arm's current commanded state as the start.
+same call with the arm's current commanded state as the start: from the approach or the hold of
+a wind-up stroke, a new wind-up where it fits, else one segment from there.
 """
 
 from __future__ import annotations
@@ -67,13 +72,17 @@ from ttdrake.kinematics.trajectory import (
     JointTrajectory,
     RuckigBackend,
     TrajectoryError,
-    TrajectoryTooLong,
+    stroke_tail,
 )
+from ttdrake.kinematics.wind_up import check_swing_settings, segments_to_hit
 from ttdrake.physics.racket import ALPHA_RANGE, BETA_RANGE, SPEED_RANGE, racket_state_at_hit
 from ttdrake.physics.table import BALL_RADIUS
 
 CONTROL_PERIOD = 0.004  # s, the RSI interpolation cycle (IPO_FAST)
 _IK_CACHE_SIZE = 128  # (pose, reference) IK results a planner remembers
+# s, the lead from which the wind-up is tried at every roll first (below: late re-plans, where
+# that cost 4-5 ms a plan and changed no verdict measured)
+_WIND_UP_AT_EVERY_ROLL_LEAD_S = 0.4
 
 
 @dataclass(frozen=True)
@@ -158,6 +167,16 @@ class PlannerConfig:
     # rad, half-width of the RSI correction window around ``rsi_start`` (the controller's
     # per-axis correction limit, commonly +-90 deg; hardware/rsi_guard.py clamps to the same).
     rsi_window_rad: float = float(np.deg2rad(90.0))
+    # The wind-up stroke (``ttdrake.kinematics.wind_up``): time-optimal to rest at a wind-up
+    # pose, hold, swing in T_swing; where it does not fit or fails a check, the single segment
+    # stretched to the lead (False: always that segment).
+    wind_up: bool = True
+    swing_min_s: float = 0.15  # s, T_swing's lower bound
+    # s, T_swing's slack over the slowest joint's time from rest to its hit velocity
+    swing_margin_s: float = 0.06
+    # Share of each joint's acceleration limit the swing may use to bring the wind-up pose
+    # nearer the arm (shorter approach, less slack); 0: q_hit - qd_hit T_swing / 2.
+    swing_accel_fraction: float = 0.3
 
     def __post_init__(self):
         if not 0.0 < self.time_scale <= 1.0:
@@ -176,6 +195,7 @@ class PlannerConfig:
                 raise ValueError(f"rsi_start {self.rsi_start} must be 6 finite angles (rad)")
         if not (np.isfinite(self.rsi_window_rad) and 0.0 < self.rsi_window_rad <= np.pi):
             raise ValueError(f"rsi_window_rad {self.rsi_window_rad} outside (0, pi] rad")
+        check_swing_settings(self.swing_min_s, self.swing_margin_s, self.swing_accel_fraction)
 
 
 @dataclass
@@ -196,6 +216,12 @@ class StrokePlan:
     # solution or its hit configuration left the RSI window (the pose and the configuration
     # depend on alpha, beta, the ball and the IK reference only, not on the speed).
     pose_rejected: bool = False
+    # A wind-up stroke (``PlannerConfig.wind_up``): its wind-up pose (rad; None for the single
+    # segment), when the arm gets there at rest and when the swing starts (s, on the clock).
+    q_wind: np.ndarray | None = None
+    t_wind: float = float("nan")
+    t_swing: float = float("nan")
+    wind_up_reason: str = ""  # why the stroke is not a wind-up ("" if it is, "disabled")
 
 
 @dataclass(frozen=True)
@@ -285,18 +311,37 @@ class StrokePlanner:
             return reject(f"hit time already passed ({request.t_hit - t_now:.3f} s)")
 
         rolls = [0.0] + [float(np.deg2rad(r)) for r in cfg.roll_offsets_deg]
+        # Wind-ups before single segments (a wind-up at any roll is the better stroke: the roll
+        # leaves the bounce as it is). With the lead for one at every roll first, then the search
+        # without the wind-up (nothing it plans is lost); with less (late re-plans: a wind-up at
+        # another roll than the arm's rarely fits) both at each roll, the cheaper order; screens
+        # likewise but the single segment first (the verdict does not depend on the order).
+        passes = [(False,)]
+        if cfg.wind_up and not hit_only and lead >= _WIND_UP_AT_EVERY_ROLL_LEAD_S:
+            passes = [(True,), (False,)]
+        elif cfg.wind_up:
+            passes = [(False, True) if hit_only else (True, False)]
         first: StrokePlan | None = None
         pose_rejected = True
-        for roll in rolls:
-            plan = self._plan_with_roll(
-                request, roll, start, t_now, q_guess, lead, timings, hit_only
-            )
-            if plan.feasible:
-                timings["total"] = 1e3 * (time.perf_counter() - t0)
-                return plan
-            first = plan if first is None else first
-            pose_rejected &= plan.pose_rejected
+        wind_up_reason = "" if cfg.wind_up else "disabled"
+        for modes in passes:
+            for roll in rolls:
+                plan = self._plan_with_roll(
+                    request, roll, start, t_now, q_guess, lead, timings, hit_only, modes
+                )
+                if True in modes and not plan.feasible:
+                    wind_up_reason = wind_up_reason or plan.wind_up_reason or plan.reason
+                if plan.feasible:
+                    timings["total"] = 1e3 * (time.perf_counter() - t0)
+                    if plan.q_wind is None:
+                        plan.wind_up_reason = wind_up_reason or plan.wind_up_reason
+                    return plan
+                if modes == (True,):
+                    continue
+                first = plan if first is None else first
+                pose_rejected &= plan.pose_rejected
         first.pose_rejected = pose_rejected
+        first.wind_up_reason = wind_up_reason
         if len(rolls) > 1:
             tried = ", ".join(f"{np.rad2deg(r):.0f}" for r in rolls[1:])
             first.reason += f" (and at every other blade roll tried: {tried} deg)"
@@ -313,11 +358,14 @@ class StrokePlanner:
         lead: float,
         timings: dict[str, float],
         hit_only: bool = False,
+        modes: tuple[bool, ...] = (False,),
     ) -> StrokePlan:
         """``plan`` for one blade roll about the normal (rad); accumulates ``timings`` (ms).
 
-        ``hit_only`` stops after the segment to the hit: a passing result is marked feasible
-        but carries no trajectory (``screen_hit``'s use only).
+        ``modes``: the strokes tried in turn, True a wind-up, False the single segment; a
+        rejection gives the single segment's reason where it was tried (the wind-up's goes to
+        ``wind_up_reason``). ``hit_only`` stops after the segments to the hit: a passing
+        result is marked feasible but carries no trajectory (``screen_hit``'s use only).
         """
         cfg = self.config
 
@@ -349,69 +397,72 @@ class StrokePlanner:
                 qd_hit=qd_hit,
             )
 
-        try:
-            segments = [
-                self.backend.to_state(
-                    start,
-                    JointState(q_hit, qd_hit),
-                    minimum_duration=lead,
-                    max_duration=lead + cfg.timing_tolerance,
-                )
-            ]
-        except TrajectoryTooLong as err:
-            return reject(
-                f"too late: the hit needs {err.duration:.3f} s, {lead:.3f} s left",
-                target=target,
-                q_hit=q_hit,
-                qd_hit=qd_hit,
+        tail: list[JerkSpline] | None = None  # follow-through and return: the same for both
+        why_not: dict[bool, str] = {}  # why each stroke kind failed
+        for wind in modes:
+            t_seg = time.perf_counter()
+            to_hit, why = segments_to_hit(
+                self, start, q_hit, qd_hit, lead, wind, self._outside_segment
             )
-        except TrajectoryError as err:
-            return reject(f"no trajectory to the hit: {err}", target=target, q_hit=q_hit)
-        # Each segment's exact position extrema, checked as soon as it exists (cheaper than
-        # building the rest). Stricter than the 4 ms samples below: the arm may not leave its
-        # range between two commands either.
-        if why := self._outside_segment(segments[0], "on the way to the hit"):
-            return reject(why, target=target, q_hit=q_hit, qd_hit=qd_hit)
-        if hit_only:
-            return StrokePlan(True, "", request, None, target, q_hit, qd_hit, roll=roll)
-        try:
-            if cfg.follow_through:
-                q_rest = q_hit
-                # A hit at rest (speed 0 and no spin) has nothing to brake (and Ruckig's
-                # velocity interface from rest trips the spline copy's continuity check).
-                if np.any(qd_hit != 0.0):
-                    segments.append(self.backend.to_rest(JointState(q_hit, qd_hit)))
-                    if why := self._outside_segment(segments[-1], "in the follow-through"):
-                        return reject(why, target=target, q_hit=q_hit, qd_hit=qd_hit)
-                    q_rest = segments[-1].end.q
-                if cfg.return_to_ready:
-                    segments.append(
-                        self.backend.to_state(JointState(q_rest), JointState(self.q_ready))
-                    )
-                    if why := self._outside_segment(segments[-1], "on the way back"):
-                        return reject(why, target=target, q_hit=q_hit, qd_hit=qd_hit)
-        except TrajectoryError as err:
-            return reject(f"no follow-through: {err}", target=target, q_hit=q_hit)
-        trajectory = JointTrajectory(t_now, segments, cfg.time_scale)
-        t_traj = time.perf_counter()
-        timings["trajectory"] = timings.get("trajectory", 0.0) + 1e3 * (t_traj - t_ik)
-
-        problem = self.check(trajectory)
-        timings["checks"] = timings.get("checks", 0.0) + 1e3 * (time.perf_counter() - t_traj)
-        if problem:
-            return reject(problem, target=target, q_hit=q_hit, qd_hit=qd_hit)
-        return StrokePlan(
-            True,
-            "",
-            request,
-            trajectory,
-            target,
-            q_hit,
-            qd_hit,
-            trajectory.segment_end_time(0),
-            timings,
-            roll,
+            if not why and not hit_only and tail is None:
+                tail, why_tail = self._tail(q_hit, qd_hit)
+                if why_tail:  # the same for every stroke to this hit
+                    return reject(why_tail, target=target, q_hit=q_hit, qd_hit=qd_hit)
+            t_traj = time.perf_counter()
+            timings["trajectory"] = timings.get("trajectory", 0.0) + 1e3 * (t_traj - t_seg)
+            if why:
+                why_not[wind] = why
+                continue
+            if hit_only:
+                return StrokePlan(True, "", request, None, target, q_hit, qd_hit, roll=roll)
+            trajectory = JointTrajectory(t_now, to_hit + tail, cfg.time_scale)
+            why = self.check(trajectory)
+            timings["checks"] = timings.get("checks", 0.0) + 1e3 * (time.perf_counter() - t_traj)
+            if why:
+                why_not[wind] = why
+                continue
+            return StrokePlan(
+                True,
+                "",
+                request,
+                trajectory,
+                target,
+                q_hit,
+                qd_hit,
+                trajectory.segment_end_time(len(to_hit) - 1),
+                timings,
+                roll,
+                q_wind=to_hit[1].end.q.copy() if wind else None,
+                t_wind=trajectory.segment_end_time(0) if wind else float("nan"),
+                t_swing=trajectory.segment_end_time(1) if wind else float("nan"),
+                wind_up_reason="" if wind else why_not.get(True, ""),
+            )
+        return reject(
+            why_not.get(False, why_not.get(True, "")),
+            target=target,
+            q_hit=q_hit,
+            qd_hit=qd_hit,
+            wind_up_reason=why_not.get(True, ""),
         )
+
+    def _tail(self, q_hit: np.ndarray, qd_hit: np.ndarray) -> tuple[list[JerkSpline], str]:
+        """``stroke_tail`` as configured, each segment within its exact extrema; ([], why) if
+        it fails."""
+        cfg = self.config
+        if not cfg.follow_through:
+            return [], ""
+        try:
+            q_ready = self.q_ready if cfg.return_to_ready else None
+            tail = stroke_tail(self.backend, q_hit, qd_hit, q_ready)
+        except TrajectoryError as err:
+            return [], f"no follow-through: {err}"
+        wheres = ["in the follow-through"] * len(tail)
+        if q_ready is not None:
+            wheres[-1] = "on the way back"
+        for segment, where in zip(tail, wheres, strict=True):
+            if why := self._outside_segment(segment, where):
+                return [], why
+        return tail, ""
 
     def check(self, trajectory: JointTrajectory) -> str:
         """Empty if every 4 ms command sample is within limits and collision free, else why."""

@@ -84,6 +84,23 @@ class JerkSpline:
         return _advance(self.p[k], self.v[k], self.a[k], self.j[k], d)
 
 
+def hold_segment(q: np.ndarray, duration: float) -> JerkSpline:
+    """A segment at rest at q (rad) for ``duration`` (s, >= 0): one interval whose velocity,
+    acceleration and jerk are zero (the wind-up stroke's wait at its wind-up pose)."""
+    if not (np.isfinite(duration) and duration >= 0.0):
+        raise ValueError(f"hold duration {duration} s must be finite and >= 0")
+    q = np.asarray(q, float).copy()
+    zeros = np.zeros((1, q.shape[0]))
+    return JerkSpline(
+        np.array([0.0, float(duration)]),
+        q[None, :].copy(),
+        zeros,
+        zeros.copy(),
+        zeros.copy(),
+        JointState(q),
+    )
+
+
 def _dof_phases(profile) -> tuple[list[float], list[tuple]]:
     """Phase start times and (p, v, a, j) at each phase start of one DOF's Ruckig profile."""
     starts, coeffs = [], []
@@ -409,6 +426,24 @@ class RuckigBackend:
         inp.target_velocity = np.zeros(NUM_JOINTS)
         inp.target_acceleration = np.zeros(NUM_JOINTS)
         return self._calculate(inp)
+
+
+def stroke_tail(
+    backend, q_hit: np.ndarray, qd_hit: np.ndarray, q_ready: np.ndarray | None
+) -> list[JerkSpline]:
+    """The segments after the hit state (q_hit, qd_hit): the follow-through to rest
+    (``backend.to_rest``) and, unless ``q_ready`` is None, the return to rest at ``q_ready``
+    (rad). A hit at rest (speed 0 and no spin) has nothing to brake (and Ruckig's velocity
+    interface from rest trips the spline copy's continuity check): no follow-through then.
+    Raises ``TrajectoryError`` where the backend finds no segment."""
+    tail: list[JerkSpline] = []
+    q_rest = np.asarray(q_hit, float)
+    if np.any(np.asarray(qd_hit) != 0.0):
+        tail.append(backend.to_rest(JointState(q_rest, np.asarray(qd_hit, float))))
+        q_rest = tail[-1].end.q
+    if q_ready is not None:
+        tail.append(backend.to_state(JointState(q_rest), JointState(np.asarray(q_ready, float))))
+    return tail
 
 
 def command_samples(traj: JointTrajectory, t0: float, t1: float, dt: float) -> np.ndarray:
