@@ -31,6 +31,21 @@ def test_mapped_packages_import_from_their_folders():
     assert ttdrake.models.MODELS_DIR.is_dir()
 
 
+def test_the_library_and_the_command_line_import_no_drake_systems_or_drivers():
+    """Only the CLI's subcommand functions import ttdrake.systems and ttdrake.hardware, lazily:
+    importing every library package and building the parser pulls in neither."""
+    code = (
+        "import sys, ttdrake.physics, ttdrake.learning, ttdrake.estimation, "
+        "ttdrake.kinematics, ttdrake.scenarios, ttdrake.cli; "
+        "ttdrake.cli.build_parser(); "
+        "print(sorted(m for m in sys.modules "
+        "if m.startswith(('ttdrake.systems', 'ttdrake.hardware'))))"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "[]", res.stdout
+
+
 def test_learn_entry_point_writes_agent_plot_and_recording(tmp_path):
     # The quick start's main job, shortened through the same options a user has.
     out = tmp_path / "run"

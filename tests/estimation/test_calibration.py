@@ -9,7 +9,7 @@ import pytest
 
 pytest.importorskip("pydrake")
 
-from ttdrake.estimation import cli_calibrate  # noqa: E402
+from ttdrake.cli import calibrate as cli_calibrate  # noqa: E402
 from ttdrake.estimation.camera_model import default_stereo_rig, load_calibration  # noqa: E402
 
 

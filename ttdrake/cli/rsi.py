@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from ttdrake.hardware.rsi_emulator import RSI_START_Q, EmulatorConfig, RsiEmulator
+from ttdrake.kinematics.kr6 import Q_READY  # the RSI start pose (hardware.rsi_emulator)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -41,7 +41,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--start-deg",
         type=float,
         nargs=6,
-        default=np.rad2deg(RSI_START_Q).tolist(),
+        default=np.rad2deg(Q_READY).tolist(),
         metavar=("A1", "A2", "A3", "A4", "A5", "A6"),
         help="axis angles at RSI start (deg; default: the ready pose)",
     )
@@ -55,7 +55,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _run_session(args: argparse.Namespace, config: EmulatorConfig, t_end: float | None):
+def _run_session(args: argparse.Namespace, config, t_end: float | None):
+    from ttdrake.hardware.rsi_emulator import RsiEmulator
+
     emulator = RsiEmulator(config)
     print(
         f"RSI session on {emulator.address[0]}:{emulator.address[1]} -> "
@@ -94,6 +96,8 @@ def _run_session(args: argparse.Namespace, config: EmulatorConfig, t_end: float 
 def run(args: argparse.Namespace) -> int:
     """Run RSI sessions until Ctrl-C or ``--duration``; restart RSI after it ends unless
     ``--once`` (as an operator re-running the KRL program would)."""
+    from ttdrake.hardware.rsi_emulator import EmulatorConfig
+
     config = EmulatorConfig(
         driver_host=args.driver_host,
         driver_port=args.driver_port,

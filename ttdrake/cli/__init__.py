@@ -1,18 +1,20 @@
-"""The ``ttdrake`` command. Each subcommand lives in its own module with a ``register`` hook."""
+"""The ``ttdrake`` command. Each subcommand lives in its own module of this package with a
+``register`` hook. The command line is the only part of ``ttdrake/`` that imports
+``ttdrake.systems`` and ``ttdrake.hardware``, and only inside the subcommands' functions (lazily):
+the library itself stays free of Drake systems and drivers."""
 
 from __future__ import annotations
 
 import argparse
 import importlib
-import sys
 
 # Modules that add a subcommand: each defines register(subparsers) and sets ``func`` on its
 # parser. One line per module.
 SUBCOMMAND_MODULES = [
-    "ttdrake.demo",
-    "ttdrake.learning.cli_learn",
-    "ttdrake.estimation.cli_calibrate",
-    "ttdrake.hardware.cli_rsi",
+    "ttdrake.cli.demo",
+    "ttdrake.cli.learn",
+    "ttdrake.cli.calibrate",
+    "ttdrake.cli.rsi",
 ]
 
 
@@ -34,7 +36,3 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     return int(args.func(args) or 0)
-
-
-if __name__ == "__main__":
-    sys.exit(main())
