@@ -4,14 +4,12 @@ All values come from the public ROS-Industrial description of the KR 6 R900 sixx
 ``shared/design/FACTS.md``, "KR 6 R900 sixx kinematics"); acceleration limits are the values one
 public driver uses (KUKA does not publish them). Units are SI: radians, rad/s, rad/s^2, metres.
 
-The forward kinematics here exists only so the RSI driver can fence the racket position without
-depending on the planning stack (pydrake): it chains the six joint origins and axes of the table in
-FACTS.md from the robot base frame B (the mounting flange of the base, z up) to the A6 flange, then
-adds the racket mount p_6R of ``ttdrake.kinematics.kr6`` (pydrake-free, the values the URDF/SDF
-weld uses). The planning code has its own (MultibodyPlant) model; the two agree on joint zero and
-sign because the table says "joint angle in the model = controller axis angle, no offsets", and a
-test checks the wrist, flange and racket points against its ``link_5``, ``link_6`` and
-``racket_centre`` frames.
+The forward kinematics here lets the RSI driver fence the racket position without depending on
+the planning stack (pydrake): ``ttdrake.kinematics.kr6.joint_chain`` (the one KR6 description,
+pydrake-free: its joint table, limits and racket mount p_6R) from the robot base frame B (the
+mounting flange of the base, z up) to the A6 flange, plus the racket mount. The planning code
+uses the URDF's MultibodyPlant, checked against the same description by a test (the wrist,
+flange and racket points against its ``link_5``, ``link_6`` and ``racket_centre`` frames).
 """
 
 from __future__ import annotations
@@ -20,40 +18,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ttdrake.kinematics.kr6 import p_6R
+from ttdrake.kinematics.kr6 import NUM_JOINTS, Q_MAX, Q_MIN, QD_MAX, QDD_MAX, joint_chain, p_6R
 
-NUM_JOINTS = 6
-
-#: Joint position limits, radians (A1..A6).
-Q_MIN = np.deg2rad([-170.0, -190.0, -120.0, -185.0, -120.0, -350.0])
-Q_MAX = np.deg2rad([170.0, 45.0, 156.0, 185.0, 120.0, 350.0])
-#: Joint speed limits, rad/s.
-V_MAX = np.deg2rad([360.0, 300.0, 360.0, 381.0, 388.0, 615.0])
-#: Joint acceleration limits, rad/s^2 (from a public driver; KUKA publishes none).
-A_MAX = np.array([21.7, 6.9, 31.4, 133.0, 136.0, 268.0])
-
-#: Joint origins in the previous link frame, metres (A1 origin is in the base frame B).
-_JOINT_ORIGINS = np.array(
-    [
-        [0.0, 0.0, 0.400],
-        [0.025, 0.0, 0.0],
-        [0.455, 0.0, 0.0],
-        [0.0, 0.0, 0.035],
-        [0.420, 0.0, 0.0],
-        [0.080, 0.0, 0.0],
-    ]
-)
-#: Joint axes in the joint frame (unit vectors).
-_JOINT_AXES = np.array(
-    [
-        [0.0, 0.0, -1.0],
-        [0.0, 1.0, 0.0],
-        [0.0, 1.0, 0.0],
-        [-1.0, 0.0, 0.0],
-        [0.0, 1.0, 0.0],
-        [-1.0, 0.0, 0.0],
-    ]
-)
+#: The limits and the joint table are ``ttdrake.kinematics.kr6``'s (one KR6 description); the
+#: names here are the RSI side's.
+V_MAX = QD_MAX  # rad/s
+A_MAX = QDD_MAX  # rad/s^2
 
 #: Racket centre in the A6 flange frame F (= frame 6 of ``ttdrake.kinematics.kr6``), metres: the
 #: blade centre of the pitched L-bracket mount, p_6R = Ry(25 deg) (0.03, 0, 0.15) m, about
@@ -86,31 +56,10 @@ class JointLimits:
 KR6_LIMITS = JointLimits()
 
 
-def _axis_angle_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
-    """Rotation matrix for a rotation by ``angle`` (rad) about the unit vector ``axis``."""
-    x, y, z = axis
-    c, s = np.cos(angle), np.sin(angle)
-    C = 1.0 - c
-    return np.array(
-        [
-            [c + x * x * C, x * y * C - z * s, x * z * C + y * s],
-            [y * x * C + z * s, c + y * y * C, y * z * C - x * s],
-            [z * x * C - y * s, z * y * C + x * s, c + z * z * C],
-        ]
-    )
-
-
 def flange_pose(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Pose of the A6 flange frame F in the base frame B: (p_BF in metres, R_BF)."""
-    q = np.asarray(q, dtype=float)
-    if q.shape != (NUM_JOINTS,):
-        raise ValueError(f"flange_pose expects 6 joint angles, got shape {q.shape}")
-    R = np.eye(3)
-    p = np.zeros(3)
-    for i in range(NUM_JOINTS):
-        p = p + R @ _JOINT_ORIGINS[i]
-        R = R @ _axis_angle_matrix(_JOINT_AXES[i], q[i])
-    return p, R
+    origins, R_BF = joint_chain(q)
+    return origins[-1].copy(), R_BF
 
 
 def kuka_abc(R: np.ndarray) -> np.ndarray:
@@ -130,20 +79,12 @@ def forward_kinematics(q: np.ndarray, p_FR: tuple[float, float, float] = DEFAULT
     Returns a dict of 3-vectors (metres, expressed in B): ``p_BW`` the wrist centre (A5 axis),
     ``p_BF`` the A6 flange origin and ``p_BR`` the racket centre (``p_FR`` in the flange frame F).
     """
-    q = np.asarray(q, dtype=float)
-    if q.shape != (NUM_JOINTS,):
-        raise ValueError(f"forward_kinematics expects 6 joint angles, got shape {q.shape}")
-    R = np.eye(3)
-    p = np.zeros(3)
-    points: dict[str, np.ndarray] = {}
-    for i in range(NUM_JOINTS):
-        p = p + R @ _JOINT_ORIGINS[i]
-        if i == 4:
-            points["p_BW"] = p.copy()
-        R = R @ _axis_angle_matrix(_JOINT_AXES[i], q[i])
-    points["p_BF"] = p.copy()
-    points["p_BR"] = p + R @ np.asarray(p_FR, dtype=float)
-    return points
+    origins, R_BF = joint_chain(q)
+    return {
+        "p_BW": origins[4].copy(),
+        "p_BF": origins[5].copy(),
+        "p_BR": origins[5] + R_BF @ np.asarray(p_FR, dtype=float),
+    }
 
 
 @dataclass(frozen=True)

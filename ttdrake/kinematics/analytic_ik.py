@@ -1,7 +1,8 @@
 """Closed-form forward and inverse kinematics of the KR 6 R900 sixx (spherical wrist).
 
-Written from the joint table in FACTS.md (the same numbers as models/kr6r900sixx.urdf), all in
-the base frame B. At q = 0 the arm points along +x_B. With Rz, Ry, Rx the elementary rotations:
+The closed form of the joint table of ``ttdrake.kinematics.kr6`` (its lengths are read from
+there; tests check it against the chain and the URDF), all in the base frame B. At q = 0 the
+arm points along +x_B. With Rz, Ry, Rx the elementary rotations:
 
     R_B3 = Rz(-q1) Ry(q2 + q3)                  (A1 turns about -z, A2 and A3 about +y)
     R_36 = Rx(-q4) Ry(q5) Rx(-q6)               (A4 and A6 about -x, A5 about +y)
@@ -19,12 +20,15 @@ import math
 
 import numpy as np
 
-A1_Z = 0.400  # m, A2 axis above the base
-A2_X = 0.025  # m, A2 axis in front of the A1 axis
-UPPER_ARM = 0.455  # m, A2 to A3
-FOREARM_X = 0.420  # m, A4 origin to the wrist centre along x_4
-FOREARM_Z = 0.035  # m, A3 to the A4 axis along z_3
-FLANGE = 0.080  # m, wrist centre to the flange face
+from ttdrake.kinematics.kr6 import JOINT_ORIGINS
+
+# The lengths of the one joint table (``ttdrake.kinematics.kr6.JOINT_ORIGINS``):
+A1_Z = float(JOINT_ORIGINS[0, 2])  # m, 0.400: A2 axis above the base
+A2_X = float(JOINT_ORIGINS[1, 0])  # m, 0.025: A2 axis in front of the A1 axis
+UPPER_ARM = float(JOINT_ORIGINS[2, 0])  # m, 0.455: A2 to A3
+FOREARM_X = float(JOINT_ORIGINS[4, 0])  # m, 0.420: A4 origin to the wrist centre along x_4
+FOREARM_Z = float(JOINT_ORIGINS[3, 2])  # m, 0.035: A3 to the A4 axis along z_3
+FLANGE = float(JOINT_ORIGINS[5, 0])  # m, 0.080: wrist centre to the flange face
 FOREARM = float(np.hypot(FOREARM_X, FOREARM_Z))  # m, A3 to the wrist centre
 _PHI = float(np.arctan2(FOREARM_Z, FOREARM_X))  # rad, forearm offset angle
 WRIST_REACH = A2_X + UPPER_ARM + FOREARM  # m, 0.9015: farthest wrist centre from the A1 axis

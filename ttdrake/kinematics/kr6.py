@@ -1,5 +1,11 @@
-"""The KR 6 R900 sixx facts that the planner, the RSI guard, the emulator and the simulated plant
-share: the ready pose and the racket mount on the A6 flange.
+"""The KR 6 R900 sixx description that the planner, the RSI guard and fence, the emulator and the
+simulated plant share, written once: the joint table (origins, axes), the joint limits, the
+ready pose, the racket mount on the A6 flange, and the forward kinematics chained from them.
+
+models/kr6r900sixx.urdf and models/racket.sdf carry the same numbers for Drake's
+MultibodyPlant; tests/kinematics/test_kr6_description.py checks them against this module (the
+URDF's joint origins, axes and limits, the racket weld, and the chain's points against the
+plant's frames), so a changed constant in one place fails there.
 
 pydrake-free on purpose: the RSI emulator imports it and must start quickly in its own process.
 ``ttdrake.kinematics.robot`` documents why these values were chosen (base pose, racket pitch,
@@ -12,6 +18,40 @@ the racket frame (``racket_centre`` of models/racket.sdf: the blade centre, x_R 
 from __future__ import annotations
 
 import numpy as np
+
+NUM_JOINTS = 6
+
+#: Joint origins (m) in the previous link frame, A1..A6 (A1's in the base frame B: the mounting
+#: flange of the base, z up), and the joint axes (unit vectors in the joint frame). Joint angle
+#: = controller axis angle, no offsets (FACTS.md, "KR 6 R900 sixx kinematics"). At q = 0 the
+#: arm points along +x_B.
+JOINT_ORIGINS = np.array(
+    [
+        [0.0, 0.0, 0.400],
+        [0.025, 0.0, 0.0],
+        [0.455, 0.0, 0.0],
+        [0.0, 0.0, 0.035],
+        [0.420, 0.0, 0.0],
+        [0.080, 0.0, 0.0],
+    ]
+)
+JOINT_AXES = np.array(
+    [
+        [0.0, 0.0, -1.0],
+        [0.0, 1.0, 0.0],
+        [0.0, 1.0, 0.0],
+        [-1.0, 0.0, 0.0],
+        [0.0, 1.0, 0.0],
+        [-1.0, 0.0, 0.0],
+    ]
+)
+
+#: Joint position limits (rad) and speed limits (rad/s) of the public description (FACTS.md).
+Q_MIN = np.deg2rad([-170.0, -190.0, -120.0, -185.0, -120.0, -350.0])
+Q_MAX = np.deg2rad([170.0, 45.0, 156.0, 185.0, 120.0, 350.0])
+QD_MAX = np.deg2rad([360.0, 300.0, 360.0, 381.0, 388.0, 615.0])
+#: Acceleration limits (rad/s^2): KUKA publishes none; the values one public driver uses.
+QDD_MAX = np.array([21.7, 6.9, 31.4, 133.0, 136.0, 268.0])
 
 #: Ready pose (rad, A1..A6): forearm up, the racket upright above the wrist, the face towards the
 #: opponent. It is also the pose RSI starts from: the KRL program moves the arm there (PTP)
@@ -32,4 +72,50 @@ R_6R = _y_rotation(RACKET_PITCH)
 #: Racket centre in the flange frame (m): the bracket's (0.03, 0, 0.15) m, pitched.
 p_6R = R_6R @ np.array([0.03, 0.0, 0.15])
 
-__all__ = ["Q_READY", "RACKET_PITCH", "R_6R", "p_6R"]
+
+def axis_angle_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rotation matrix for a rotation by ``angle`` (rad) about the unit vector ``axis``."""
+    x, y, z = axis
+    c, s = np.cos(angle), np.sin(angle)
+    C = 1.0 - c
+    return np.array(
+        [
+            [c + x * x * C, x * y * C - z * s, x * z * C + y * s],
+            [y * x * C + z * s, c + y * y * C, y * z * C - x * s],
+            [z * x * C - y * s, z * y * C + x * s, c + z * z * C],
+        ]
+    )
+
+
+def joint_chain(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The chain of the joint table at joint angles ``q`` (rad): (p_BJ (6, 3), the origin of
+    joint i's frame in B for i = 1..6 with A6's the flange origin, m; R_B6, the flange's
+    orientation)."""
+    q = np.asarray(q, dtype=float)
+    if q.shape != (NUM_JOINTS,):
+        raise ValueError(f"expected {NUM_JOINTS} joint angles, got shape {q.shape}")
+    R = np.eye(3)
+    p = np.zeros(3)
+    origins = np.empty((NUM_JOINTS, 3))
+    for i in range(NUM_JOINTS):
+        p = p + R @ JOINT_ORIGINS[i]
+        origins[i] = p
+        R = R @ axis_angle_matrix(JOINT_AXES[i], q[i])
+    return origins, R
+
+
+__all__ = [
+    "JOINT_AXES",
+    "JOINT_ORIGINS",
+    "NUM_JOINTS",
+    "QDD_MAX",
+    "QD_MAX",
+    "Q_MAX",
+    "Q_MIN",
+    "Q_READY",
+    "RACKET_PITCH",
+    "R_6R",
+    "axis_angle_matrix",
+    "joint_chain",
+    "p_6R",
+]

@@ -91,19 +91,23 @@ from pydrake.multibody.plant import (
 from pydrake.multibody.tree import Frame, JacobianWrtVariable, ModelInstanceIndex
 from pydrake.systems.framework import Context, Diagram, DiagramBuilder
 
-from ttdrake.kinematics.kr6 import Q_READY, R_6R, RACKET_PITCH, p_6R  # noqa: F401 (re-exported)
+from ttdrake.kinematics.kr6 import (  # noqa: F401 (re-exported: the one KR6 description)
+    Q_MAX,
+    Q_MIN,
+    Q_READY,
+    QD_MAX,
+    QDD_MAX,
+    R_6R,
+    RACKET_PITCH,
+    p_6R,
+)
 from ttdrake.models import model_path
 from ttdrake.physics.table import TABLE_HEIGHT
 
 JOINT_NAMES = ("joint_a1", "joint_a2", "joint_a3", "joint_a4", "joint_a5", "joint_a6")
-NUM_JOINTS = 6
+NUM_JOINTS = len(JOINT_NAMES)
 
-# Joint limits (FACTS.md, KR 6 R900 sixx public description), converted to rad and rad/s.
-Q_MIN = np.deg2rad([-170.0, -190.0, -120.0, -185.0, -120.0, -350.0])  # rad
-Q_MAX = np.deg2rad([170.0, 45.0, 156.0, 185.0, 120.0, 350.0])  # rad
-QD_MAX = np.deg2rad([360.0, 300.0, 360.0, 381.0, 388.0, 615.0])  # rad/s
-# Acceleration limits: not published; the values one public driver uses (FACTS.md).
-QDD_MAX = np.array([21.7, 6.9, 31.4, 133.0, 136.0, 268.0])  # rad/s^2
+# Joint limits: ``ttdrake.kinematics.kr6`` (Q_MIN, Q_MAX rad, QD_MAX rad/s, QDD_MAX rad/s^2).
 # Jerk limits (choose): fifty times the acceleration limit per second, so an acceleration ramps
 # from zero to its limit in 20 ms. Finite jerk keeps the 4 ms command stream smooth.
 QDDD_MAX = 50.0 * QDD_MAX  # rad/s^3
