@@ -28,69 +28,19 @@ execute (``fallback``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from pydrake.systems.framework import Context, Diagram, DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
+from ttdrake.config.controller import SIGMA_FLOOR, STOP_MARGIN_S, ControllerConfig
 from ttdrake.estimation.camera_model import StereoRig
-from ttdrake.hardware.latency import LatencyConfig
-from ttdrake.kinematics.planner import PlannerConfig, StrokePlanner
+from ttdrake.kinematics.planner import StrokePlanner
 from ttdrake.learning.aprg import AprgAgent
-from ttdrake.physics.bounce import bounce_model
-from ttdrake.physics.config import PhysicsConfig
-from ttdrake.physics.flight import FlightParams
 from ttdrake.systems.aprg_policy import AprgPolicy, DecisionRule
 from ttdrake.systems.perception import add_perception
-from ttdrake.systems.sim_arm import SIM_LATENCY
 from ttdrake.systems.stroke_planner import StrokePlannerSystem
-
-#: s the last plan has to act before the hit, beyond the command latency and the decision delay:
-#: a re-aim of a few millimetres mid-swing still takes A2 (6.9 rad/s^2) about 0.1 s
-STOP_MARGIN_S = 0.13
-
-
-@dataclass
-class ControllerConfig:
-    """The controller's models of the world and its timing (SI units)."""
-
-    model: str = "realistic"  #: the bounce model perception predicts with: "paper" / "realistic"
-    flight: FlightParams = field(default_factory=FlightParams)  #: drag, Magnus, gravity
-    latency: LatencyConfig = field(default_factory=lambda: SIM_LATENCY)  #: camera and command
-    planner: PlannerConfig = field(default_factory=PlannerConfig)
-    goal: tuple[float, float] = (2.0, 0.0)  #: desired landing point (m), until set per ball
-    decision_delay_s: float = 0.03  #: the decision worker's budget for act() + plan (s)
-    change_sigma: float = 2.0  #: decide again when the prediction moved by this many sigma
-    #: a decision this close to the hit keeps the action and re-aims the stroke (s)
-    hold_action_s: float = 0.25
-    #: no new decision this close to the predicted hit (s); None: the command latency plus the
-    #: decision delay plus STOP_MARGIN_S, so that the last plan still has time to act
-    stop_before_hit_s: float | None = None
-    fallback: bool = True  #: re-plan a rejected request at the nearest executable action
-    explore: bool = True  #: the agent's warm-up and exploration noise (learning)
-    seed: int = 0  #: the policy's exploration draws
-
-    def __post_init__(self) -> None:
-        bounce_model(self.model)  # a bad name raises here, with the known names
-        if not (np.isfinite(self.decision_delay_s) and self.decision_delay_s >= 0.0):
-            raise ValueError(f"decision_delay_s must be >= 0 s, got {self.decision_delay_s}")
-
-    def physics(self) -> PhysicsConfig:
-        """The controller's model of the ball's physics (for its own predictions)."""
-        return PhysicsConfig(flight=self.flight, bounce=bounce_model(self.model))
-
-    def rule(self) -> DecisionRule:
-        stop = self.stop_before_hit_s
-        if stop is None:
-            stop = self.latency.command_latency_s + self.decision_delay_s + STOP_MARGIN_S
-        return DecisionRule(
-            change_sigma=self.change_sigma,
-            min_interval_s=self.decision_delay_s,
-            stop_before_hit_s=stop,
-            hold_action_s=self.hold_action_s,
-            sigma_floor=(1e-3, 3e-3, 0.03),
-        )
 
 
 @dataclass
@@ -112,6 +62,17 @@ class Controller:
         """Forget the decisions and plan records (between balls)."""
         self.policy.clear_decisions(self.policy.GetMyMutableContextFromRoot(root_context))
         self.planner.clear_records(self.planner.GetMyMutableContextFromRoot(root_context))
+
+
+def decision_rule(config: ControllerConfig) -> DecisionRule:
+    """The policy's decision rule for a controller configuration."""
+    return DecisionRule(
+        change_sigma=config.change_sigma,
+        min_interval_s=config.decision_delay_s,
+        stop_before_hit_s=config.stop_before_hit(),
+        hold_action_s=config.hold_action_s,
+        sigma_floor=SIGMA_FLOOR,
+    )
 
 
 def _outputs(plant: Diagram) -> set[str]:
@@ -159,7 +120,7 @@ def build_controller(
             period=1.0 / rig.left.rate_hz,
             explore=config.explore,
             seed=config.seed,
-            rule=config.rule(),
+            rule=decision_rule(config),
             meter=meter,
         ),
     )
@@ -192,4 +153,4 @@ def build_controller(
     return Controller(perception, policy, stroke_planner, goal, config)
 
 
-__all__ = ["Controller", "ControllerConfig", "build_controller"]
+__all__ = ["STOP_MARGIN_S", "Controller", "ControllerConfig", "build_controller", "decision_rule"]

@@ -48,8 +48,8 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import Frame, JacobianWrtVariable, ModelInstanceIndex
 from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
+from ttdrake.config.latency import SIM_LATENCY, LatencyConfig
 from ttdrake.hardware.kr6_limits import KR6_LIMITS, JointLimits
-from ttdrake.hardware.latency import LatencyConfig
 from ttdrake.hardware.rsi_controller_model import (
     AxisState,
     controller_cycle,
@@ -58,9 +58,9 @@ from ttdrake.hardware.rsi_controller_model import (
 from ttdrake.hardware.rsi_guard import GuardConfig, GuardCounters, MotionGuard
 from ttdrake.kinematics.kr6 import Q_READY
 
-#: The latency of the simulated command path: the driver's one-cycle command delay, the
-#: controller's next-cycle set point and one cycle of servo lag (the emulator's lag_cycles = 1).
-SIM_LATENCY = LatencyConfig(controller_lag_s=0.004)
+# SIM_LATENCY (ttdrake.config.latency), the latency of the simulated command path: the driver's
+# one-cycle command delay, the controller's next-cycle set point and one cycle of servo lag (the
+# emulator's lag_cycles = 1).
 
 
 def whole_cycles(seconds: float, cycle_s: float, name: str) -> int:

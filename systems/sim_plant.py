@@ -78,9 +78,9 @@ from pydrake.systems.primitives import ZeroOrderHold
 from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 from pydrake.systems.sensors import RgbdSensor, RgbdSensorAsync
 
+from ttdrake.config.latency import LatencyConfig, sim_latency
 from ttdrake.estimation.camera_model import StereoRig, default_stereo_rig
 from ttdrake.estimation.image_effects import ImageEffectsConfig, render_margin
-from ttdrake.hardware.latency import LatencyConfig
 from ttdrake.hardware.rsi_guard import GuardConfig
 from ttdrake.kinematics.kr6 import Q_READY
 from ttdrake.kinematics.robot import X_TB, add_robot_model
@@ -88,7 +88,7 @@ from ttdrake.physics.config import PhysicsConfig
 from ttdrake.physics.table import BALL_RADIUS
 from ttdrake.systems.ball_flight import BallFlight
 from ttdrake.systems.camera_sim import BALL_RGBA, RENDERER, CameraImageEffects, render_cameras
-from ttdrake.systems.sim_arm import SIM_LATENCY, RacketKinematics, SimulatedArm
+from ttdrake.systems.sim_arm import RacketKinematics, SimulatedArm
 from ttdrake.systems.sim_cameras import FastCameraConfig, FastStereoCameras
 
 CAMERA_MODES = ("fast", "rendered")
@@ -107,7 +107,7 @@ class SimPlantConfig:
     cameras: str = "fast"  #: "fast" (projected detections) or "rendered" (RgbdSensor images)
     #: the cameras' true poses and intrinsics (None: default_stereo_rig(640, 512), 150 fps)
     rig: StereoRig | None = None
-    latency: LatencyConfig = field(default_factory=lambda: SIM_LATENCY)  #: command and camera
+    latency: LatencyConfig = field(default_factory=sim_latency)  #: command and camera
     fast: FastCameraConfig = field(default_factory=FastCameraConfig)  #: the fast cameras' errors
     effects: ImageEffectsConfig = field(default_factory=ImageEffectsConfig)  #: rendered images
     guard: GuardConfig = field(default_factory=GuardConfig)  #: the PC-side RSI guard

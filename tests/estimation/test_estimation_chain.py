@@ -37,7 +37,7 @@ def test_calibration_file_rejects_unknown_key(tmp_path):
     path = tmp_path / "bad.json"
     save_calibration(path, RIG)
     path.write_text(path.read_text().replace('"fx"', '"fxx"', 1))
-    with pytest.raises(ValueError, match="unknown calibration keys"):
+    with pytest.raises(ValueError, match=r"bad.json: cameras\.camera_left\.fxx: unknown field"):
         load_calibration(path)
 
 

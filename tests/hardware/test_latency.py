@@ -48,10 +48,15 @@ def test_rejects_negative_non_finite_and_non_numbers(field, bad):
         LatencyConfig(**{field: bad})
 
 
-def test_is_frozen():
-    cfg = LatencyConfig()
-    with pytest.raises(dataclasses.FrozenInstanceError):
-        cfg.camera_exposure_s = 0.001  # type: ignore[misc]
+def test_loads_from_yaml_with_its_checks():
+    # A plain dataclass, so that scenarios load it (yaml_load_typed refuses frozen ones); the
+    # loader still runs __post_init__ and names the field.
+    from ttdrake.config.loader import ConfigError, load_typed
+
+    cfg = load_typed(LatencyConfig, {"camera_exposure_s": 0.002, "camera_transfer_s": 0.005})
+    assert cfg.camera_latency_s == pytest.approx(0.006)
+    with pytest.raises(ConfigError, match="rig.yaml: latency.camera_transfer_s: .*>= 0"):
+        load_typed(LatencyConfig, {"camera_transfer_s": -1}, where="rig.yaml", prefix="latency")
 
 
 def test_zero_is_allowed_everywhere():

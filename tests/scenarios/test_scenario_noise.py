@@ -39,8 +39,14 @@ def test_profiles() -> None:
     assert noise_profile("robot", angle_std=0.0).angle_std == 0.0
     with pytest.raises(ValueError, match="unknown noise profile"):
         noise_profile("loud")
-    with pytest.raises(ValueError, match="unknown NoiseProfile field"):
+    with pytest.raises(ValueError, match="angle_sd: unknown field of NoiseProfile; did you mean"):
         noise_profile("robot", angle_sd=0.1)
+    with pytest.raises(ValueError, match="noise profile 'robot': speed_std: .*>= 0"):
+        noise_profile("robot", speed_std=-1.0)
+    # a copy: changing it leaves the shared profile alone
+    copy = noise_profile("robot")
+    copy.angle_std = 0.0
+    assert ROBOT.angle_std > 0.0
     with pytest.raises(ValueError, match=">= 0"):
         NoiseProfile(speed_std=-0.1)
 

@@ -35,7 +35,7 @@ def test_paper_goals(name: str, goal: list[float]) -> None:
 def test_unknown_name_and_field_are_rejected() -> None:
     with pytest.raises(ValueError, match="unknown scenario 'serv'"):
         make_scenario("serv")
-    with pytest.raises(ValueError, match=r"unknown override\(s\) \['speed_sd'\]"):
+    with pytest.raises(ValueError, match="'machine_fixed': speed_sd: unknown field of Machine"):
         make_scenario("machine_fixed", speed_sd=0.1)
     with pytest.raises(ValueError, match="unknown scenario"):
         default_config("nope")

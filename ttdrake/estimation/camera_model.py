@@ -20,6 +20,12 @@ Calibration files are JSON or YAML (chosen by the suffix) holding one entry per 
         R_TC: [[...], [...], [...]]   # rotation, camera C in table T
         p_TC: [x, y, z]               # m, camera centre in T
         rate_hz: 150.0
+      camera_right: ...
+    info:                      # optional: how it was made (CalibrationInfo)
+      rms_left_px: ...
+
+The schema is :class:`CalibrationFile`; :func:`load_calibration` reads it with the typed loader
+of ``ttdrake.config`` (a typo or a bad value names the file and the field).
 """
 
 from __future__ import annotations
@@ -32,6 +38,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ttdrake.config.loader import ConfigError, load_typed, read_yaml, to_plain
 from ttdrake.physics.table import TABLE_LENGTH
 
 DEFAULT_WIDTH = 1280  # px, PointGrey Chameleon3 (FACTS.md)
@@ -162,29 +169,6 @@ class CameraModel:
             "rate_hz": float(self.rate_hz),
         }
 
-    @staticmethod
-    def from_dict(name: str, d: dict) -> CameraModel:
-        known = {"width", "height", "fx", "fy", "cx", "cy", "dist", "R_TC", "p_TC", "rate_hz"}
-        unknown = set(d) - known
-        if unknown:
-            raise ValueError(f"{name}: unknown calibration keys {sorted(unknown)}")
-        missing = {"width", "height", "fx", "fy", "cx", "cy"} - set(d)
-        if missing:
-            raise ValueError(f"{name}: missing calibration keys {sorted(missing)}")
-        return CameraModel(
-            name=name,
-            width=int(d["width"]),
-            height=int(d["height"]),
-            fx=float(d["fx"]),
-            fy=float(d["fy"]),
-            cx=float(d["cx"]),
-            cy=float(d["cy"]),
-            dist=tuple(d.get("dist", (0.0,) * 5)),
-            R_TC=np.asarray(d.get("R_TC", np.eye(3)), dtype=float),
-            p_TC=np.asarray(d.get("p_TC", np.zeros(3)), dtype=float),
-            rate_hz=float(d.get("rate_hz", DEFAULT_RATE_HZ)),
-        )
-
     def scaled(self, width: int, height: int) -> CameraModel:
         """The same lens and pose at another resolution (focal length and centre scaled)."""
         sx, sy = width / self.width, height / self.height
@@ -280,12 +264,78 @@ def default_stereo_rig(
     return StereoRig(left=cams[0], right=cams[1])
 
 
+@dataclass
+class CameraCalibration:
+    """One camera's entry in a calibration file: the file's schema, read by the typed loader
+    (:mod:`ttdrake.config.loader`); :meth:`model` makes the :class:`CameraModel`."""
+
+    width: int | None = None  # px, image width (required)
+    height: int | None = None  # px, image height (required)
+    fx: float | None = None  # px, focal length along u (required)
+    fy: float | None = None  # px, focal length along v (required)
+    cx: float | None = None  # px, principal point u (required)
+    cy: float | None = None  # px, principal point v (required)
+    dist: list[float] = field(default_factory=lambda: [0.0] * 5)  # OpenCV k1, k2, p1, p2, k3
+    R_TC: list[list[float]] = field(default_factory=lambda: np.eye(3).tolist())  # C in T, rows
+    p_TC: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # m, camera centre in T
+    rate_hz: float = DEFAULT_RATE_HZ  # Hz, frame rate
+
+    def model(self, name: str) -> CameraModel:
+        """The camera; a ValueError naming what is missing or wrong."""
+        required = ("width", "height", "fx", "fy", "cx", "cy")
+        missing = [k for k in required if getattr(self, k) is None]
+        if missing:
+            raise ValueError(f"missing {', '.join(missing)}")
+        return CameraModel(
+            name=name,
+            width=self.width,
+            height=self.height,
+            fx=self.fx,
+            fy=self.fy,
+            cx=self.cx,
+            cy=self.cy,
+            dist=tuple(self.dist),
+            R_TC=np.asarray(self.R_TC, dtype=float),
+            p_TC=np.asarray(self.p_TC, dtype=float),
+            rate_hz=self.rate_hz,
+        )
+
+
+@dataclass
+class CheckerboardInfo:
+    """The board a calibration was made with."""
+
+    cols: int | None = None  # inner corners per row
+    rows: int | None = None  # inner corners per column
+    square_m: float | None = None  # m, side of a square
+
+
+@dataclass
+class CalibrationInfo:
+    """What ``ttdrake calibrate`` records beside the cameras (not used to build the rig)."""
+
+    rms_left_px: float | None = None  # px, RMS reprojection error of the left camera
+    rms_right_px: float | None = None  # px, of the right camera
+    rms_stereo_px: float | None = None  # px, of the stereo fit
+    board: CheckerboardInfo | None = None  # the checkerboard
+
+
+@dataclass
+class CalibrationFile:
+    """The schema of a calibration file (see the module docstring)."""
+
+    cameras: dict[str, CameraCalibration] = field(default_factory=dict)  # by port prefix
+    info: CalibrationInfo | None = None  # how it was made
+
+
 def save_calibration(path: str | Path, rig: StereoRig, extra: dict | None = None) -> None:
-    """Write the rig to a JSON (``.json``) or YAML (``.yaml`` / ``.yml``) calibration file."""
+    """Write the rig to a JSON (``.json``) or YAML (``.yaml`` / ``.yml``) calibration file.
+    ``extra`` is the file's ``info`` (:class:`CalibrationInfo` fields; checked before writing)."""
     path = Path(path)
     data: dict = {"cameras": {cam.name: cam.to_dict() for cam in rig.cameras}}
     if extra:
-        data["info"] = extra
+        load_typed(CalibrationInfo, extra, where=f"{path} info")
+        data["info"] = to_plain(extra)
     if path.suffix.lower() in (".yaml", ".yml"):
         import yaml
 
@@ -296,25 +346,20 @@ def save_calibration(path: str | Path, rig: StereoRig, extra: dict | None = None
 
 
 def load_calibration(path: str | Path) -> StereoRig:
-    """Read a calibration file written by :func:`save_calibration` (JSON or YAML)."""
-    path = Path(path)
-    text = path.read_text()
-    if path.suffix.lower() in (".yaml", ".yml"):
-        import yaml
-
-        data = yaml.safe_load(text)
-    else:
-        data = json.loads(text)
-    if not isinstance(data, dict) or "cameras" not in data:
-        raise ValueError(f"{path}: a calibration file needs a 'cameras' mapping")
-    unknown = set(data) - {"cameras", "info"}
-    if unknown:
-        raise ValueError(f"{path}: unknown top-level keys {sorted(unknown)}")
-    cams = data["cameras"]
+    """Read a calibration file written by :func:`save_calibration` (JSON or YAML) with the typed
+    loader: an unknown key, a bad value or a missing camera is a ``ConfigError`` naming the file
+    and the field (``cameras.camera_left.fx``)."""
+    where = str(path)
+    calib = load_typed(CalibrationFile, read_yaml(path), where=where)
+    for name in calib.cameras:
+        if name not in CAMERA_NAMES:
+            raise ConfigError(where, f"cameras.{name}", f"unknown camera; known: {CAMERA_NAMES}")
+    cams = []
     for name in CAMERA_NAMES:
-        if name not in cams:
-            raise ValueError(f"{path}: missing camera {name!r}")
-    return StereoRig(
-        left=CameraModel.from_dict("camera_left", cams["camera_left"]),
-        right=CameraModel.from_dict("camera_right", cams["camera_right"]),
-    )
+        if name not in calib.cameras:
+            raise ConfigError(where, "cameras", f"missing camera {name!r}")
+        try:
+            cams.append(calib.cameras[name].model(name))
+        except ValueError as exc:
+            raise ConfigError(where, f"cameras.{name}", str(exc)) from exc
+    return StereoRig(left=cams[0], right=cams[1])

@@ -63,7 +63,8 @@ def predict_hit(
     x = np.asarray(x, dtype=float)
     if not (np.all(np.isfinite(x)) and x[0] > x_plane and x[3] < -0.1):
         return HitPrediction(t_made=t)
-    key = (params, bounce)
+    # FlightParams is mutable (scenarios load it): key on its values, not on the object
+    key = (params.k_drag, params.k_magnus, params.gravity, bounce)
     m = _MODELS.get(key)
     if m is None:
         m = _MODELS[key] = kn.model_vector(params, bounce)
@@ -85,7 +86,7 @@ def predict_hit(
     return _on_plane(t, elapsed, state[:3], state[3:6], state[6:9], C, params)
 
 
-_MODELS: dict = {}
+_MODELS: dict[tuple[float, float, float, BounceModel], np.ndarray] = {}
 
 
 def predict_hit_reference(

@@ -55,9 +55,9 @@ from ttdrake.learning.problem import DEFAULT_PLAN_LEAD_S, Episodes, OneStepProbl
 from ttdrake.physics.config import PhysicsConfig
 
 
-@dataclass(frozen=True)
+@dataclass
 class EnvConfig:
-    """What the environment simulates."""
+    """What the environment simulates (a scenario's ``world`` section)."""
 
     scenario: str = "serve"  # a name from ttdrake.scenarios.SCENARIO_NAMES
     bounce: str = "paper"  # bounce model: "paper" or "realistic"
@@ -70,6 +70,25 @@ class EnvConfig:
     # (capped by the ball's flight time): a parameter to set from the closed loop's measurement
     # of when its first usable hit prediction arrives. Used only with ``executable``.
     plan_lead_s: float = DEFAULT_PLAN_LEAD_S
+
+    def __post_init__(self) -> None:
+        from ttdrake.physics.bounce import bounce_model
+        from ttdrake.scenarios import SCENARIO_NAMES
+        from ttdrake.scenarios.noise import NOISE_PROFILES
+
+        if self.scenario not in SCENARIO_NAMES:
+            raise ValueError(
+                f"unknown scenario {self.scenario!r}; known: {', '.join(SCENARIO_NAMES)}"
+            )
+        bounce_model(self.bounce)  # a bad name raises here, with the known names
+        if self.noise not in NOISE_PROFILES:
+            raise ValueError(
+                f"unknown noise profile {self.noise!r}; known: {sorted(NOISE_PROFILES)}"
+            )
+        if not (self.step > 0.0 and self.plan_lead_s > 0.0):
+            raise ValueError(
+                f"step and plan_lead_s must be > 0 s, got {self.step}, {self.plan_lead_s}"
+            )
 
 
 def make_problem(config: EnvConfig) -> OneStepProblem:

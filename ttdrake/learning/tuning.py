@@ -58,7 +58,6 @@ the study that produced them (``save_tuned``); ``tuned_config(method)`` reads th
 
 from __future__ import annotations
 
-import dataclasses
 import datetime
 import json
 import time
@@ -71,6 +70,7 @@ import numpy as np
 import optuna
 import torch
 
+from ttdrake.config.loader import load_typed
 from ttdrake.learning.aprg import AprgAgent, AprgConfig
 from ttdrake.learning.baselines import METHODS as SB3_METHODS
 from ttdrake.learning.baselines import PAPER_ENV, train_baseline
@@ -116,18 +116,13 @@ def default_study_name(method: str) -> str:
 
 # ---- running a method --------------------------------------------------------------------------
 def aprg_config(method: str, hyperparams: dict[str, Any], seed: int) -> AprgConfig:
-    """AprgConfig from a hyperparameter dict; "prg" forces post_opt_steps = 0."""
+    """AprgConfig from a hyperparameter dict, read by the typed configuration loader (an unknown
+    field or a bad value is a ``ConfigError`` naming it); "prg" forces post_opt_steps = 0."""
     hp = dict(hyperparams)
-    if "warmup_action" in hp:
-        hp["warmup_action"] = tuple(float(x) for x in hp["warmup_action"])
     if method == "prg":
         hp["post_opt_steps"] = 0
-    known = {f.name for f in dataclasses.fields(AprgConfig)}
-    bad = sorted(set(hp) - known)
-    if bad:
-        raise ValueError(f"unknown AprgConfig field(s) {bad}")
     hp["seed"] = seed
-    return AprgConfig(**hp)
+    return load_typed(AprgConfig, hp, where=f"{method} hyperparameters")
 
 
 def run_method(
@@ -166,11 +161,11 @@ def _suggest_aprg(trial: optuna.Trial, method: str) -> dict[str, Any]:
         "weight_decay": trial.suggest_float("weight_decay", 1e-7, 1e-3, log=True),
         "critic_steps": trial.suggest_int("critic_steps", 10, 150, log=True),
         "actor_steps": trial.suggest_int("actor_steps", 5, 100, log=True),
-        "warmup_action": (
+        "warmup_action": [
             trial.suggest_float("warmup_alpha", -0.3, 0.3),
             trial.suggest_float("warmup_beta", -0.2, 1.0),
             trial.suggest_float("warmup_speed", -0.6, 0.8),
-        ),
+        ],
         "warmup_std": trial.suggest_float("warmup_std", 0.05, 0.6),
         "explore_std": trial.suggest_float("explore_std", 0.0, 0.15),
         "goal_jitter": trial.suggest_float("goal_jitter", 0.0, 0.3),
@@ -472,7 +467,4 @@ def tuned_config(method: str, directory: Path | None = None) -> dict[str, Any]:
     """The tuned hyperparameters of ``method`` (run_method's dict) from ttdrake/learning/tuned."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
-    hp = dict(tuned_record(method, directory)["hyperparams"])
-    if "warmup_action" in hp:
-        hp["warmup_action"] = tuple(hp["warmup_action"])
-    return hp
+    return dict(tuned_record(method, directory)["hyperparams"])

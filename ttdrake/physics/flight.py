@@ -22,9 +22,10 @@ DEFAULT_K_MAGNUS = 4.86e-6 / BALL_MASS  # dimensionless (per rad), = 1.8e-3
 GRAVITY = 9.81  # m/s^2
 
 
-@dataclass(frozen=True)
+@dataclass
 class FlightParams:
-    """Constants of the flight ODE (per unit ball mass)."""
+    """Constants of the flight ODE (per unit ball mass). A plain dataclass: scenarios load it
+    (``controller.flight``); caches key on its values, not on the object."""
 
     k_drag: float = DEFAULT_K_DRAG  # 1/m, drag: a = -k_drag |v| v
     k_magnus: float = DEFAULT_K_MAGNUS  # 1, Magnus: a = k_magnus (w x v) with w in rad/s

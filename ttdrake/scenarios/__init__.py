@@ -2,7 +2,7 @@
 
 ``make_scenario(name, **overrides)`` builds a scenario by name; overrides replace fields of that
 scenario's typed config dataclass (``physics`` also takes a bounce-model name, "paper" or
-"realistic"). Unknown names or fields raise ValueError.
+"realistic"). Unknown names raise ValueError, unknown fields a ``ConfigError`` (a ValueError).
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ import dataclasses
 from collections.abc import Callable
 from typing import Any
 
+from ttdrake.config.loader import check_fields
 from ttdrake.physics.config import PhysicsConfig
 from ttdrake.scenarios.base import IncomingBalls, Scenario
 from ttdrake.scenarios.machine import BallMachine, MachineConfig, oscillating_config
@@ -58,13 +59,10 @@ def make_scenario(name: str, **overrides: Any) -> Scenario:
     _check_name(name)
     factory, build = _REGISTRY[name]
     config = factory()
-    known = {f.name for f in dataclasses.fields(config)}
-    bad = sorted(set(overrides) - known)
-    if bad:
-        raise ValueError(
-            f"unknown override(s) {bad} for scenario {name!r} ({type(config).__name__}); "
-            f"known fields: {sorted(known)}"
-        )
+    # The check every configuration goes through (ttdrake.config.loader): a ConfigError naming
+    # the field, with the closest known names. Overrides are Python objects (a HitWindow, a
+    # PhysicsConfig), not YAML, so the values themselves go to dataclasses.replace.
+    check_fields(type(config), overrides, where=f"scenario {name!r}")
     if isinstance(overrides.get("physics"), str):
         overrides["physics"] = PhysicsConfig.named(overrides["physics"])
     return build(dataclasses.replace(config, **overrides), name)

@@ -29,13 +29,14 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
+from ttdrake.config.loader import load_typed
 from ttdrake.physics.config import PhysicsConfig
 from ttdrake.physics.racket import racket_state_at_hit
 from ttdrake.physics.stroke import StrokeOutcome, stroke_outcome
 from ttdrake.physics.validate import as_batch
 
 
-@dataclass(frozen=True)
+@dataclass
 class NoiseProfile:
     """Standard deviations of independent Gaussian errors (all >= 0; frame T per axis)."""
 
@@ -91,14 +92,16 @@ NOISE_PROFILES: dict[str, NoiseProfile] = {"none": NoiseProfile(), "robot": ROBO
 
 
 def noise_profile(name: str, **overrides: float) -> NoiseProfile:
-    """The named profile ("none" or "robot") with field overrides; ValueError for unknown ones."""
+    """A copy of the named profile ("none" or "robot") with field overrides, read by the typed
+    configuration loader: an unknown field or a bad value is a ``ConfigError`` (a ValueError)
+    naming it."""
     if name not in NOISE_PROFILES:
         raise ValueError(f"unknown noise profile {name!r}; known: {sorted(NOISE_PROFILES)}")
-    known = {f.name for f in fields(NoiseProfile)}
-    bad = sorted(set(overrides) - known)
-    if bad:
-        raise ValueError(f"unknown NoiseProfile field(s) {bad}; known: {sorted(known)}")
-    return replace(NOISE_PROFILES[name], **overrides)
+    if not overrides:
+        return replace(NOISE_PROFILES[name])
+    return load_typed(
+        NoiseProfile, overrides, defaults=NOISE_PROFILES[name], where=f"noise profile {name!r}"
+    )
 
 
 def apply_estimation_noise(

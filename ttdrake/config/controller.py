@@ -1,0 +1,73 @@
+"""The controller's configuration: its models of the world (flight, bounce, latencies), the
+stroke planner's settings and the decision timing (SI units).
+
+A plain dataclass of the library, so that a scenario loads it (``controller:`` in
+``ttdrake.config.scenario``) without importing the Drake systems; ``ttdrake.systems.controller``
+builds the diagram from it and re-exports it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ttdrake.config.latency import LatencyConfig, sim_latency
+from ttdrake.kinematics.planner_config import PlannerConfig
+from ttdrake.physics.bounce import bounce_model
+from ttdrake.physics.config import PhysicsConfig
+from ttdrake.physics.flight import FlightParams
+
+#: s the last plan has to act before the hit, beyond the command latency and the decision delay:
+#: a re-aim of a few millimetres mid-swing still takes A2 (6.9 rad/s^2) about 0.1 s
+STOP_MARGIN_S = 0.13
+#: floors of the standard deviations in the decision rule's change test (s, m, m/s)
+SIGMA_FLOOR = (1e-3, 3e-3, 0.03)
+
+
+@dataclass
+class ControllerConfig:
+    """The controller's models of the world and its timing (SI units)."""
+
+    model: str = "realistic"  #: the bounce model perception predicts with: "paper" / "realistic"
+    flight: FlightParams = field(default_factory=FlightParams)  #: drag, Magnus, gravity
+    latency: LatencyConfig = field(default_factory=sim_latency)  #: camera and command
+    planner: PlannerConfig = field(default_factory=PlannerConfig)  #: the stroke planner
+    goal: list[float] = field(default_factory=lambda: [2.0, 0.0])  #: landing point (m), x_T y_T
+    decision_delay_s: float = 0.03  #: the decision worker's budget for act() + plan (s)
+    change_sigma: float = 2.0  #: decide again when the prediction moved by this many sigma
+    #: a decision this close to the hit keeps the action and re-aims the stroke (s)
+    hold_action_s: float = 0.25
+    #: no new decision this close to the predicted hit (s); None: the command latency plus the
+    #: decision delay plus STOP_MARGIN_S, so that the last plan still has time to act
+    stop_before_hit_s: float | None = None
+    fallback: bool = True  #: re-plan a rejected request at the nearest executable action
+    explore: bool = True  #: the agent's warm-up and exploration noise (learning)
+    seed: int = 0  #: the policy's exploration draws
+
+    def __post_init__(self) -> None:
+        bounce_model(self.model)  # a bad name raises here, with the known names
+        self.goal = [float(g) for g in self.goal]
+        if len(self.goal) != 2 or not np.all(np.isfinite(self.goal)):
+            raise ValueError(f"goal must be 2 finite values (x_T, y_T) in m, got {self.goal}")
+        if not (np.isfinite(self.decision_delay_s) and self.decision_delay_s >= 0.0):
+            raise ValueError(f"decision_delay_s must be >= 0 s, got {self.decision_delay_s}")
+        for name in ("change_sigma", "hold_action_s"):
+            if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0.0):
+                raise ValueError(f"{name} must be finite and >= 0, got {getattr(self, name)}")
+        stop = self.stop_before_hit_s
+        if stop is not None and not (np.isfinite(stop) and stop >= 0.0):
+            raise ValueError(f"stop_before_hit_s must be None or >= 0 s, got {stop}")
+
+    def physics(self) -> PhysicsConfig:
+        """The controller's model of the ball's physics (for its own predictions)."""
+        return PhysicsConfig(flight=self.flight, bounce=bounce_model(self.model))
+
+    def stop_before_hit(self) -> float:
+        """s before the predicted hit after which no new decision is taken (see the field)."""
+        if self.stop_before_hit_s is not None:
+            return self.stop_before_hit_s
+        return self.latency.command_latency_s + self.decision_delay_s + STOP_MARGIN_S
+
+
+__all__ = ["STOP_MARGIN_S", "SIGMA_FLOOR", "ControllerConfig"]
