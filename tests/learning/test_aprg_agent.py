@@ -261,7 +261,10 @@ def _tuned_agent_and_tests(critic_prior: bool, ensemble: int, n_test: int):
     ("critic_prior", "ensemble"), [(False, 1), (True, 1), (False, 3), (True, 3)]
 )
 def test_act_gives_the_actions_of_the_reference_post_optimisation(critic_prior, ensemble):
+    """The paper's ascent from mu(s, g) alone (no extra starts: tests/learning/
+    test_post_opt_starts.py covers those) against the reference written with torch.optim."""
     agent, problem, rng, states, goals = _tuned_agent_and_tests(critic_prior, ensemble, 300)
+    agent.config = dataclasses.replace(agent.config, post_opt_starts=0)
     ref = _ref_policy_action(agent, states, goals)
     got = action_to_normalised(agent.act(states, goals, explore=False))  # all 300 at once
     assert np.abs(got - ref).max() < 1e-5, np.abs(got - ref).max()

@@ -1,10 +1,15 @@
 """``ttdrake learn``: an APRG learning run from scratch, with a plot and a Meshcat recording.
 
 Learns for ``--episodes`` balls (default 200, the paper's budget) on a scenario, printing
-progress, checkpointing the agent and the history every 25 balls (a killed run keeps them), then
-writes into ``--out``: ``agent.pt`` (the file to copy to the robot), ``history.json``,
-``learning_curve.png`` and ``strokes.html`` (Meshcat: the last strokes with the arm's planned
-motion; open it in a browser and press play).
+progress. Every ball is appended to ``--out``/``episodes.jsonl`` as it is played (flushed and
+fsync-ed) and the run checkpointed after it (``checkpoint.pt``: agent weights, optimiser states,
+replay buffer, generator states; written atomically), so a killed run loses no ball: the same
+command with ``--resume`` continues with the next one and ends as the uninterrupted run would
+have, bit for bit (``ttdrake.learning.run_log``). At the end it writes into ``--out``:
+``agent.pt`` (the file to copy to the robot), ``history.json``, ``learning_curve.png``,
+``strokes.html`` (Meshcat: the last strokes with the arm's planned motion; open it in a browser
+and press play) and ``config.yaml``, the run's resolved scenario (``ttdrake.config.scenario``;
+``--config config.yaml`` repeats the run's settings).
 """
 
 from __future__ import annotations
@@ -15,35 +20,43 @@ import json
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from ttdrake.learning.aprg import AprgAgent, AprgConfig
 
 
-def load_agent_config(
-    path: str | None, overrides: list[str], seed: int, defaults: dict | None = None
-) -> AprgConfig:
-    """AprgConfig from ``defaults``, a YAML mapping and ``key=value`` overrides (later wins);
-    unknown keys are errors."""
-    values: dict = dict(defaults or {})
-    if path is not None:
-        data = yaml.safe_load(Path(path).read_text()) or {}
-        if not isinstance(data, dict):
-            raise ValueError(f"{path}: expected a mapping of AprgConfig fields")
-        values.update(data)
-    for item in overrides:
-        if "=" not in item:
-            raise ValueError(f"--set expects key=value, got {item!r}")
-        key, text = item.split("=", 1)
-        values[key.strip()] = yaml.safe_load(text)
-    fields = {f.name: f for f in dataclasses.fields(AprgConfig)}
-    unknown = sorted(set(values) - set(fields))
-    if unknown:
-        raise ValueError(f"unknown AprgConfig key(s) {unknown}; known: {sorted(fields)}")
-    if "warmup_action" in values:
-        values["warmup_action"] = tuple(float(v) for v in values["warmup_action"])
-    values.setdefault("seed", seed)
-    return AprgConfig(**values)
+def learn_scenario(args: argparse.Namespace):
+    """The run's typed scenario (``ttdrake.config.scenario.Scenario``): the command's options,
+    then ``--config`` (a YAML file of AprgConfig fields, read as ``learning.agent``, or a whole
+    scenario file), then the ``--set`` overrides (a bare key is an AprgConfig field,
+    ``critic_steps=150`` is ``learning.agent.critic_steps``; a dotted path reaches any field,
+    ``world.noise=robot``). ``args`` is updated from it (scenario, bounce, noise, episodes,
+    seed), so that the command reads one configuration. Errors are ConfigErrors naming the
+    source and the field."""
+    from ttdrake.config.loader import ConfigError, load_typed, read_yaml
+    from ttdrake.config.scenario import LearningConfig, Scenario, load_scenario
+    from ttdrake.learning.env import EnvConfig
+
+    # The model-prior critic is this command's default (our most accurate); --paper-critic gives
+    # the paper's critic.
+    agent = AprgConfig(critic_prior=not args.paper_critic, seed=args.seed)
+    path = args.config
+    data = read_yaml(path) if path is not None else None
+    known = {f.name for f in dataclasses.fields(Scenario)}
+    if isinstance(data, dict) and not known.intersection(data):
+        agent = load_typed(AprgConfig, data, defaults=agent, where=path)
+        path = None  # an AprgConfig file: read; a scenario file: load_scenario reads it
+    try:
+        defaults = Scenario(
+            world=EnvConfig(scenario=args.scenario, bounce=args.bounce, noise=args.noise),
+            learning=LearningConfig(agent=agent, episodes=args.episodes, seed=agent.seed),
+        )
+    except ValueError as exc:
+        raise ConfigError("options", "", str(exc)) from exc
+    scenario = load_scenario(path, args.set or [], defaults=defaults, bare_prefix="learning.agent")
+    world, learning = scenario.world, scenario.learning
+    args.scenario, args.bounce, args.noise = world.scenario, world.bounce, world.noise
+    args.episodes, args.seed = learning.episodes, learning.seed
+    return scenario
 
 
 def plot_history(hist, path: Path, title: str) -> None:
@@ -72,19 +85,32 @@ def plot_history(hist, path: Path, title: str) -> None:
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from ttdrake.learning.env import EnvConfig, make_problem
-    from ttdrake.learning.loop import run_learning, save_checkpoint
-    from ttdrake.systems.stroke_recording import StrokeRecord, record_strokes
+    from ttdrake.config.scenario import dump_scenario
+    from ttdrake.learning.env import make_problem
+    from ttdrake.learning.loop import run_learning
+    from ttdrake.learning.run_log import RunLog, RunLogError, write_atomic, write_text_atomic
 
     torch.set_num_threads(1)
+    # A torch op without a deterministic implementation raises instead of varying between runs
+    # (the agent also runs its arithmetic on one thread: ttdrake.learning.determinism).
+    torch.use_deterministic_algorithms(True)
     # The model-prior critic is this command's default (our most accurate); --paper-critic gives
     # the paper's critic.
-    defaults = {} if args.paper_critic else {"critic_prior": True}
-    config = load_agent_config(args.config, args.set or [], args.seed, defaults)
-    env_config = EnvConfig(scenario=args.scenario, bounce=args.bounce, noise=args.noise)
+    scenario = learn_scenario(args)  # the one typed configuration; args follow it
+    config, env_config = scenario.learning.agent, scenario.world
     problem = make_problem(env_config)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    # What a resumed run must share with the run it continues (checked before anything is
+    # written): the world, the agent's config and the balls' seed.
+    seed = args.seed + 1000
+    world, agent_config = dataclasses.asdict(env_config), dataclasses.asdict(config)
+    identity = {"command": "learn", "world": world, "agent": agent_config, "seed": seed}
+    try:
+        done = RunLog(out).check_resume(identity) if args.resume else 0
+    except RunLogError as exc:  # a folder of another run, or a damaged one: one line, no trace
+        raise SystemExit(f"ttdrake learn: {exc}") from None
+    dump_scenario(scenario, out / "config.yaml")  # the resolved configuration of this run
     agent = AprgAgent(config)
     critic = "model-prior critic" if config.critic_prior else "paper critic"
     print(
@@ -92,6 +118,8 @@ def run(args: argparse.Namespace) -> int:
         f"{args.episodes} balls, {config.warmup} warm-up; writing to {out}/",
         flush=True,
     )
+    if args.resume:
+        print(f"  resuming after ball {done} (checkpoint in {out}/)", flush=True)
 
     def progress(i: int, hist) -> None:
         if (i + 1) % 10 == 0 or i + 1 == args.episodes:
@@ -108,12 +136,14 @@ def run(args: argparse.Namespace) -> int:
         problem,
         agent,
         args.episodes,
-        seed=args.seed + 1000,
+        seed=seed,
         progress=progress,
-        checkpoint=out / "agent",
+        run_dir=out,
+        resume=args.resume,
+        identity=identity,
     )
-    save_checkpoint(out / "agent", agent, hist)
-    (out / "history.json").write_text(json.dumps(hist.to_json()))
+    write_atomic(out / "agent.pt", lambda handle: torch.save(agent.state_dict(), handle))
+    write_text_atomic(out / "history.json", json.dumps(hist.to_json()))
     final = hist.last(min(50, args.episodes))
     print(
         f"last {min(50, args.episodes)} balls: mean goal error "
@@ -122,6 +152,8 @@ def run(args: argparse.Namespace) -> int:
     )
     plot_history(hist, out / "learning_curve.png", f"APRG, {args.scenario}")
     if args.record > 0:
+        from ttdrake.systems.stroke_recording import StrokeRecord, record_strokes
+
         rng = np.random.default_rng(args.seed + 2)
         eps = problem.scenario.sample(rng, args.record, start_index=args.episodes)
         records = []
@@ -151,11 +183,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--noise", default="none", help="noise profile: none or robot")
     p.add_argument("--episodes", type=int, default=200, help="balls to learn from")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--config", help="YAML file of AprgConfig fields")
-    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="AprgConfig override")
+    p.add_argument("--config", help="YAML file of AprgConfig fields, or a scenario file")
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="PATH=VALUE",
+        help="override: an AprgConfig field (critic_steps=150) or any scenario field "
+        "(world.noise=robot); the value is YAML",
+    )
     p.add_argument(
         "--paper-critic", action="store_true", help="the paper's critic (no model-prior features)"
     )
     p.add_argument("--record", type=int, default=3, help="strokes to record in Meshcat (0: none)")
     p.add_argument("--out", default="runs/learn", help="output folder")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in --out after its last checkpointed ball (same options)",
+    )
     p.set_defaults(func=run)

@@ -8,8 +8,21 @@
   Because the critic does not see the goal, the actor can be trained on any goal: it is trained
   on the stored states paired with their goals and, with ``goal_jitter``, on goals around them.
 - APRG post-optimises each chosen action by gradient ascent on R(Q(s, a), g) w.r.t. a, starting
-  from mu(s, g); PRG (post_opt_steps = 0) uses mu(s, g) as it is.
+  from mu(s, g); PRG (post_opt_steps = 0) uses mu(s, g) as it is. We also start it from the
+  ``post_opt_starts`` stored actions the critic rates best for this (s, g) and keep the best
+  end point. Why (the learning issue's lock-up): right after the warm-up the actor can
+  saturate at a corner of the action box (tanh pre-activations of 7-9: no gradient to leave),
+  and the critic's reward there can rise towards the corner (balls hit down into the robot's
+  own half "land" near the net whatever beta), so an ascent from mu(s, g) alone climbs into
+  that false optimum and stays, although the critic knows actions that return the ball.
 - Warm-up: the first ``warmup`` episodes use a pretested action plus Gaussian noise.
+
+Determinism (``ttdrake.learning.determinism``): each episode's draws (warm-up and exploration
+noise, minibatches, goal jitter) come from generators seeded by (seed, episode, stream), the
+episode being the number stored (``episodes_seen``); the networks start from
+``torch.manual_seed(seed)``; the torch arithmetic runs on one thread whatever the process's
+``torch.set_num_threads``. ``state_dict`` holds every number the next step depends on, so an
+agent restored from it continues bit for bit.
 
 Units at the API: hitting states in frame T (m, m/s, rad/s), goals in m, actions physical
 (alpha rad, beta rad, speed m/s). Inside, everything is scaled (``problem.scale_state``) and
@@ -20,7 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +41,8 @@ import torch
 from torch import nn
 
 from ttdrake.learning.buffer import ReplayBuffer
+from ttdrake.learning.determinism import EpisodeGenerators, one_torch_thread
+from ttdrake.learning.networks import EnsembleMLP, Layers, mlp  # noqa: F401 (re-exported)
 from ttdrake.learning.problem import (
     ACTION_HIGH,
     ACTION_LOW,
@@ -47,12 +62,18 @@ from ttdrake.physics.table import BALL_RADIUS
 PARAM_CENTRE = np.array([2.2, 0.0, 0.0])
 PARAM_SCALE = np.array([0.5, 0.5, 0.3])
 FILE_FORMAT = "ttdrake-aprg-1"
+# The agent's random streams within an episode: acting (warm-up and exploration noise) and
+# training (minibatches, goal jitter), each seeded by (seed, episode, stream).
+POST_OPT_POOL = 512  # stored actions (the latest) the post-optimisation's extra starts come from
+ACT_STREAM = 0
+TRAIN_STREAM = 1
 
 
-@dataclass(frozen=True)
+@dataclass
 class AprgConfig:
     """Hyperparameters. Defaults: hand-picked on the serve scenario; the Optuna-tuned values
-    (benchmarks/tune.py) are loaded by the benchmarks from ttdrake.learning's tuned files."""
+    (benchmarks/tune.py) are loaded by the benchmarks from ttdrake.learning's tuned files.
+    A plain dataclass, so that scenarios load it (``learning.agent``)."""
 
     hidden: int = 64  # units per hidden layer, critic and actor
     layers: int = 2  # hidden layers
@@ -69,7 +90,7 @@ class AprgConfig:
     warmup: int = 30  # episodes of random actions around the pretested action
     # Normalised pretested action: alpha 0, beta 24 deg, 1.25 m/s (near the serve's best fixed
     # action, ttdrake.scenarios.spread.find_fixed_action: beta 30 deg, 1.25 m/s).
-    warmup_action: tuple[float, float, float] = (0.0, 0.8, 0.25)
+    warmup_action: list[float] = field(default_factory=lambda: [0.0, 0.8, 0.25])
     warmup_std: float = 0.3  # std of the warm-up noise (normalised units)
     explore_std: float = 0.0  # std of Gaussian noise on actions after the warm-up
     post_opt_steps: int = 30  # APRG post-optimisation steps; 0 gives PRG
@@ -78,10 +99,14 @@ class AprgConfig:
     # distance of the actor's mu(s, g), where the critic has seen data (2: the whole box, the
     # paper's unconstrained post-optimisation).
     post_opt_radius: float = 2.0
+    # Extra starts of the post-optimisation: the stored actions with the best predicted reward
+    # for this (s, g), among the last POST_OPT_POOL stored (0: from mu(s, g) only, the paper's).
+    post_opt_starts: int = 3
     goal_jitter: float = 0.1  # m, std of extra goals around the stored ones for the actor
     seed: int = 0  # seeds the networks' initialisation and every draw of the agent
 
     def __post_init__(self) -> None:
+        self.warmup_action = [float(a) for a in self.warmup_action]
         ints = (
             "hidden",
             "layers",
@@ -94,25 +119,13 @@ class AprgConfig:
         for name in ints:
             if int(getattr(self, name)) < (0 if name in ("warmup", "actor_steps") else 1):
                 raise ValueError(f"AprgConfig.{name} must be positive, got {getattr(self, name)}")
-        if self.post_opt_steps < 0:
-            raise ValueError("AprgConfig.post_opt_steps must be >= 0")
+        if self.post_opt_steps < 0 or self.post_opt_starts < 0:
+            raise ValueError("AprgConfig.post_opt_steps and post_opt_starts must be >= 0")
         for name in ("critic_lr", "actor_lr", "post_opt_lr", "post_opt_radius"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"AprgConfig.{name} must be > 0")
         if len(self.warmup_action) != 3 or not np.all(np.abs(self.warmup_action) <= 1.0):
             raise ValueError("AprgConfig.warmup_action must be 3 values in [-1, 1]")
-
-
-def mlp(n_in: int, n_out: int, hidden: int, layers: int, out_act: nn.Module | None) -> nn.Module:
-    mods: list[nn.Module] = []
-    width = n_in
-    for _ in range(layers):
-        mods += [nn.Linear(width, hidden), nn.SiLU()]
-        width = hidden
-    mods.append(nn.Linear(width, n_out))
-    if out_act is not None:
-        mods.append(out_act)
-    return nn.Sequential(*mods)
 
 
 N_PRIOR_FEATURES = 5
@@ -218,51 +231,6 @@ def prior_features_from(terms: PriorTerms, a: torch.Tensor) -> torch.Tensor:
     return torch.clamp(feats, k.clip_lo, k.clip_hi)
 
 
-Layers = list[tuple[torch.Tensor, torch.Tensor]]
-
-
-class EnsembleMLP(nn.Module):
-    """K independent MLPs evaluated together with batched matrix products; outputs their mean.
-
-    ``members(x)`` gives every member's output (K, N, n_out); ``forward`` their mean (N, n_out).
-    Each member starts from its own random weights; all are trained on the same batches, so the
-    mean averages out their independent fitting errors.
-    """
-
-    def __init__(self, n_in: int, n_out: int, hidden: int, layers: int, k: int) -> None:
-        super().__init__()
-        sizes = [n_in] + [hidden] * layers + [n_out]
-        self.weights = nn.ParameterList()
-        self.biases = nn.ParameterList()
-        for a, b in zip(sizes[:-1], sizes[1:], strict=True):
-            bound = 1.0 / np.sqrt(a)  # nn.Linear's default initialisation
-            self.weights.append(nn.Parameter(torch.empty(k, a, b).uniform_(-bound, bound)))
-            self.biases.append(nn.Parameter(torch.empty(k, 1, b).uniform_(-bound, bound)))
-
-    def detached(self) -> Layers:
-        """Every layer's (weight, bias) as tensors outside autograd, for a gradient w.r.t. the
-        input alone without touching the parameters' requires_grad. They share the parameters'
-        memory, so they follow every optimiser step and load_state_dict."""
-        return [(w.detach(), b.detach()) for w, b in zip(self.weights, self.biases, strict=True)]
-
-    def members(self, x: torch.Tensor, layers: Layers | None = None) -> torch.Tensor:
-        """Every member's output (K, N, n_out), with the parameters or the given ``layers``."""
-        if layers is None:
-            layers = list(zip(self.weights, self.biases, strict=True))
-        k = layers[0][0].shape[0]
-        h = x.unsqueeze(0) if k == 1 else x.expand(k, *x.shape)
-        last = len(layers) - 1
-        for i, (w, b) in enumerate(layers):
-            h = torch.baddbmm(b, h, w)
-            if i < last:
-                h = nn.functional.silu(h)
-        return h
-
-    def forward(self, x: torch.Tensor, layers: Layers | None = None) -> torch.Tensor:
-        h = self.members(x, layers)
-        return h.squeeze(0) if h.shape[0] == 1 else h.mean(0)  # a mean of one is that one
-
-
 def predicted_reward(params_scaled: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
     """R(Q, g) = -|g - g_a| - 0.07 h from scaled critic outputs; goal in metres."""
     return -predicted_cost(params_scaled, goal)
@@ -294,9 +262,9 @@ class AprgAgent:
             self.critic.parameters(), lr=c.critic_lr, weight_decay=c.weight_decay, foreach=True
         )
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c.actor_lr, foreach=True)
-        self.rng = np.random.default_rng(c.seed)
         self.buffer = ReplayBuffer()
         self.episodes_seen = 0
+        self._rngs = EpisodeGenerators(c.seed)
         self._goal_centre = torch.as_tensor(GOAL_CENTRE, dtype=torch.float32)
         self._goal_scale = torch.as_tensor(GOAL_SCALE, dtype=torch.float32)
 
@@ -305,6 +273,13 @@ class AprgAgent:
     def warming_up(self) -> bool:
         return self.episodes_seen < self.config.warmup
 
+    def rng(self, stream: int) -> np.random.Generator:
+        """The generator of ``stream`` (ACT_STREAM, TRAIN_STREAM) for the current episode, seeded
+        by (seed, episodes_seen, stream) when the episode starts and continued by later calls
+        within it."""
+        return self._rngs.get(self.episodes_seen, stream)
+
+    @one_torch_thread
     def act(
         self,
         hit_state: np.ndarray,
@@ -316,7 +291,8 @@ class AprgAgent:
 
         During the warm-up (and with ``explore``) the action is drawn around the pretested one;
         afterwards it is mu(s, g), post-optimised for APRG, plus exploration noise if configured.
-        Noise comes from ``rng`` when given (e.g. a Drake context's), else the agent's own.
+        Noise comes from ``rng`` when given (e.g. a Drake context's), else the agent's own
+        generator of this episode (``rng(ACT_STREAM)``).
         """
         s = np.atleast_2d(np.asarray(hit_state, dtype=float))
         g = np.atleast_2d(np.asarray(goal, dtype=float))
@@ -327,7 +303,7 @@ class AprgAgent:
         if not (np.isfinite(s).all() and np.isfinite(g).all()):
             raise ValueError("act: hit state or goal has a non-finite entry (NaN or inf)")
         c = self.config
-        rng = self.rng if rng is None else rng
+        rng = self.rng(ACT_STREAM) if rng is None else rng
         if explore and self.warming_up:
             a = np.asarray(c.warmup_action) + rng.normal(0.0, c.warmup_std, (len(s), 3))
         else:
@@ -337,6 +313,7 @@ class AprgAgent:
         phys = action_to_physical(np.clip(a, -1.0, 1.0))
         return phys[0] if np.ndim(hit_state) == 1 else phys
 
+    @one_torch_thread
     def policy_action(self, hit_state: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """Normalised greedy action: mu(s, g), post-optimised when post_opt_steps > 0."""
         x = torch.as_tensor(
@@ -347,7 +324,26 @@ class AprgAgent:
             a0 = self.actor(x)
         if self.config.post_opt_steps == 0:
             return a0.numpy().astype(float)
-        return self.post_optimise(x[..., :9], torch.as_tensor(goal, dtype=torch.float32), a0)
+        g = torch.as_tensor(goal, dtype=torch.float32)
+        k = min(self.config.post_opt_starts, len(self.buffer))
+        if k == 0:
+            return self.post_optimise(x[..., :9], g, a0)
+        # Every state's ascent from mu(s, g) and from its k best-rated stored actions, batched.
+        s, g, a0 = x[..., :9].reshape(-1, 9), g.reshape(-1, 2), a0.reshape(-1, 3)
+        n, pool = len(s), self.buffer.tensors()["action"][-POST_OPT_POOL:]
+        with torch.no_grad():
+            rated = predicted_cost(
+                self._q(s.repeat_interleave(len(pool), 0), pool.repeat(n, 1)),
+                g.repeat_interleave(len(pool), 0),
+            ).reshape(n, len(pool))
+        best = pool[torch.topk(rated, k, dim=1, largest=False).indices]  # (n, k, 3)
+        starts = torch.cat([a0.unsqueeze(1), best], 1).reshape(-1, 3)
+        s, g = s.repeat_interleave(k + 1, 0), g.repeat_interleave(k + 1, 0)
+        ends = torch.as_tensor(self.post_optimise(s, g, starts), dtype=torch.float32)
+        with torch.no_grad():
+            cost = predicted_cost(self._q(s, ends), g).reshape(n, k + 1)
+        chosen = ends.reshape(n, k + 1, 3)[torch.arange(n), torch.argmin(cost, 1)]
+        return chosen.reshape(np.shape(hit_state)[:-1] + (3,)).numpy().astype(float)
 
     def post_optimise(self, s: torch.Tensor, g: torch.Tensor, a0: torch.Tensor) -> np.ndarray:
         """Gradient ascent on R(Q(s, a), g) w.r.t. a from a0, each iterate projected onto the
@@ -408,6 +404,7 @@ class AprgAgent:
         """The critic's scaled reward parameters for scaled states and normalised actions."""
         return self.critic(self._critic_input(s, a))
 
+    @one_torch_thread
     def predict(self, hit_state: np.ndarray, action: np.ndarray) -> np.ndarray:
         """The critic's reward parameters (landing x, y, h; metres) for physical actions."""
         s = torch.as_tensor(scale_state(np.atleast_2d(hit_state)), dtype=torch.float32)
@@ -434,6 +431,7 @@ class AprgAgent:
         )
         self.episodes_seen += len(s)
 
+    @one_torch_thread
     def train(self) -> dict[str, float]:
         """S critic steps, then the actor's steps, on the buffer. Returns the last losses."""
         if len(self.buffer) == 0:
@@ -460,7 +458,8 @@ class AprgAgent:
                 g = data["goal"][idx]
                 if c.goal_jitter > 0.0:
                     noise = torch.as_tensor(
-                        self.rng.normal(0.0, c.goal_jitter, (len(idx), 2)), dtype=torch.float32
+                        self.rng(TRAIN_STREAM).normal(0.0, c.goal_jitter, (len(idx), 2)),
+                        dtype=torch.float32,
                     )
                     g = torch.cat([g, g + noise])
                     s = torch.cat([s, s])
@@ -479,25 +478,57 @@ class AprgAgent:
     def _batch(self, n: int) -> np.ndarray:
         if n <= self.config.batch_size:
             return np.arange(n)
-        return self.rng.choice(n, self.config.batch_size, replace=False)
+        return self.rng(TRAIN_STREAM).choice(n, self.config.batch_size, replace=False)
 
     # ---- files --------------------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        """Everything the agent's next step depends on: config, weights, optimiser states,
+        buffer, episodes seen and the generators' states (``load_state_dict`` restores it)."""
+        return {
+            "format": FILE_FORMAT,
+            "config": dataclasses.asdict(self.config),
+            "critic": self.critic.state_dict(),
+            "actor": self.actor.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "buffer": self.buffer.state_dict(),
+            "episodes_seen": self.episodes_seen,
+            "rngs": self._rngs.state_dict(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore a ``state_dict`` of an agent with this agent's config (ValueError otherwise):
+        the agent then continues bit for bit as the one it came from."""
+        if state.get("format") != FILE_FORMAT:
+            raise ValueError(f"not a ttdrake APRG agent state ({FILE_FORMAT})")
+        if AprgConfig(**state["config"]) != self.config:
+            raise ValueError(
+                f"agent state of another config: {state['config']} (this agent: "
+                f"{dataclasses.asdict(self.config)})"
+            )
+        self.critic.load_state_dict(state["critic"])
+        self.actor.load_state_dict(state["actor"])
+        self.critic_opt.load_state_dict(state["critic_opt"])
+        self.actor_opt.load_state_dict(state["actor_opt"])
+        self.buffer.load_state_dict(state["buffer"])
+        self.episodes_seen = int(state["episodes_seen"])
+        # Files from before per-episode generators hold no "rngs": fresh ones for this episode.
+        fresh = {"seed": self.config.seed, "episode": self.episodes_seen, "streams": {}}
+        self._rngs.load_state_dict(state.get("rngs", fresh))
+
+    @classmethod
+    def from_state_dict(cls, state: dict) -> AprgAgent:
+        """A new agent from a ``state_dict`` (its config included)."""
+        if not isinstance(state, dict) or state.get("format") != FILE_FORMAT:
+            raise ValueError(f"not a ttdrake APRG agent state ({FILE_FORMAT})")
+        agent = cls(AprgConfig(**state["config"]))
+        agent.load_state_dict(state)
+        return agent
+
     def save(self, path: str | Path) -> None:
-        """Write weights, config, optimiser states and the buffer to one file (torch format)."""
-        torch.save(
-            {
-                "format": FILE_FORMAT,
-                "config": dataclasses.asdict(self.config),
-                "critic": self.critic.state_dict(),
-                "actor": self.actor.state_dict(),
-                "critic_opt": self.critic_opt.state_dict(),
-                "actor_opt": self.actor_opt.state_dict(),
-                "buffer": self.buffer.state_dict(),
-                "episodes_seen": self.episodes_seen,
-                "rng": self.rng.bit_generator.state,
-            },
-            Path(path),
-        )
+        """Write ``state_dict`` (weights, config, optimiser states, buffer, generators) to one
+        file (torch format)."""
+        torch.save(self.state_dict(), Path(path))
 
     @classmethod
     def load(cls, path: str | Path) -> AprgAgent:
@@ -510,17 +541,7 @@ class AprgAgent:
             raise ValueError(f"{path} is not a ttdrake APRG agent file: {exc}") from exc
         if not isinstance(blob, dict) or blob.get("format") != FILE_FORMAT:
             raise ValueError(f"{path} is not a ttdrake APRG agent file ({FILE_FORMAT})")
-        cfg = blob["config"]
-        cfg["warmup_action"] = tuple(cfg["warmup_action"])
-        agent = cls(AprgConfig(**cfg))
-        agent.critic.load_state_dict(blob["critic"])
-        agent.actor.load_state_dict(blob["actor"])
-        agent.critic_opt.load_state_dict(blob["critic_opt"])
-        agent.actor_opt.load_state_dict(blob["actor_opt"])
-        agent.buffer.load_state_dict(blob["buffer"])
-        agent.episodes_seen = int(blob["episodes_seen"])
-        agent.rng.bit_generator.state = blob["rng"]
-        return agent
+        return cls.from_state_dict(blob)
 
     def load_weights_from(self, other: AprgAgent) -> None:
         """Copy another agent's network weights (the policy system's between-stroke swap)."""
