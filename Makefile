@@ -14,9 +14,11 @@ $(STAMP): pyproject.toml
 
 setup: $(STAMP)
 
-# The main job: an APRG learning run (200 balls) with a plot and a Meshcat recording in runs/learn.
+# The main job: the closed loop (cameras -> perception -> APRG -> planner -> arm -> ball) learning
+# the serve online, with the episode log, the agent, a plot and a Meshcat recording in runs/simulate
+# (the defaults of `ttdrake simulate`; README, Quick start).
 demo: $(STAMP)
-	$(BIN)/ttdrake learn --out runs/learn
+	$(BIN)/ttdrake simulate --out runs/simulate
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

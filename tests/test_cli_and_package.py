@@ -1,10 +1,12 @@
 import subprocess
 import sys
+from dataclasses import fields
 
 import ttdrake.hardware
 import ttdrake.models
 import ttdrake.systems
 from ttdrake.cli import main
+from ttdrake.learning.aprg import AprgConfig
 
 
 def test_help_lists_subcommands(capsys):
@@ -36,7 +38,8 @@ def test_the_library_and_the_command_line_import_no_drake_systems_or_drivers():
     importing every library package and building the parser pulls in neither."""
     code = (
         "import sys, ttdrake.physics, ttdrake.learning, ttdrake.estimation, "
-        "ttdrake.kinematics, ttdrake.scenarios, ttdrake.cli; "
+        "ttdrake.kinematics, ttdrake.scenarios, ttdrake.cli, ttdrake.config.scenario, "
+        "ttdrake.config.run_args; "
         "ttdrake.cli.build_parser(); "
         "print(sorted(m for m in sys.modules "
         "if m.startswith(('ttdrake.systems', 'ttdrake.hardware'))))"
@@ -72,8 +75,15 @@ def test_learn_entry_point_writes_agent_plot_and_recording(tmp_path):
     )
     assert res.returncode == 0, res.stderr
     assert "mean goal error" in res.stdout
-    for name in ("agent.pt", "agent.json", "history.json", "learning_curve.png", "strokes.html"):
+    files = ("agent.pt", "history.json", "learning_curve.png", "strokes.html")
+    for name in (*files, "episodes.jsonl", "checkpoint.pt"):
         assert (out / name).is_file(), name
+    # the run's resolved configuration, with the --set values, loads back
+    from ttdrake.config.scenario import load_scenario
+
+    resolved = load_scenario(out / "config.yaml")
+    assert resolved.learning.agent.critic_steps == 5 and resolved.learning.agent.warmup == 5
+    assert resolved.learning.episodes == 12 and resolved.learning.agent.critic_prior
     html = (out / "strokes.html").read_text()
     assert "meshcat" in html.lower() and len(html) > 100_000
     from ttdrake.learning.aprg import AprgAgent
@@ -99,4 +109,9 @@ def test_learn_rejects_unknown_config_keys(tmp_path):
         text=True,
         timeout=300,
     )
-    assert res.returncode != 0 and "unknown AprgConfig key" in res.stderr
+    assert res.returncode == 2, res.stderr
+    # one line naming the source and the field, no traceback
+    assert res.stderr.strip().splitlines() == [
+        "ttdrake learn: --set: learning.agent.hiden: unknown field of AprgConfig; did you mean "
+        "'hidden'? known: " + ", ".join(sorted(f.name for f in fields(AprgConfig)))
+    ]

@@ -81,8 +81,11 @@ def test_simulated_arm_is_at_a_command_exactly_one_command_latency_later():
     arm = SimulatedArm(Q_READY, 0.004, SIM_LATENCY)
     assert arm.command_latency_s == pytest.approx(SIM_LATENCY.command_latency_s) == 0.012
     times = np.linspace(0.0, 1.0, 11)
+    # Within the acceleration limits from the start (zero end derivatives): at most 11.3, 5.7,
+    # 22.6, 45, 45, 68 rad/s^2 (A1..A6) against 21.7, 6.9, 31.4, 133, 136, 268. The guard
+    # shapes steeper starts, so the axes would not be at the command exactly.
     knots = np.array(
-        [Q_READY + 0.3 * np.sin(2.0 * t) * np.array([1, -1, 1, 2, -2, 3]) for t in times]
+        [Q_READY + 0.3 * np.sin(2.0 * t) * np.array([0.5, -0.25, 1, 2, -2, 3]) for t in times]
     )
     traj = PiecewisePolynomial.CubicShapePreserving(times, knots.T, True)
     builder = DiagramBuilder()

@@ -8,6 +8,8 @@ from __future__ import annotations
 import argparse
 import importlib
 
+from ttdrake.config.loader import ConfigError
+
 # Modules that add a subcommand: each defines register(subparsers) and sets ``func`` on its
 # parser. One line per module.
 SUBCOMMAND_MODULES = [
@@ -15,6 +17,8 @@ SUBCOMMAND_MODULES = [
     "ttdrake.cli.learn",
     "ttdrake.cli.calibrate",
     "ttdrake.cli.rsi",
+    "ttdrake.cli.simulate",
+    "ttdrake.cli.replay",
 ]
 
 
@@ -35,4 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     if getattr(args, "func", None) is None:
         parser.print_help()
         return 2
-    return int(args.func(args) or 0)
+    try:
+        return int(args.func(args) or 0)
+    except ConfigError as exc:  # a typo or a bad value in a configuration: one line, no trace
+        parser.exit(2, f"ttdrake {args.command}: {exc}\n")
