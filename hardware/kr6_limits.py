@@ -18,7 +18,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ttdrake.kinematics.kr6 import NUM_JOINTS, Q_MAX, Q_MIN, QD_MAX, QDD_MAX, joint_chain, p_6R
+from ttdrake.kinematics.kr6 import (
+    JOINT_ORIGINS,
+    NUM_JOINTS,
+    Q_MAX,
+    Q_MIN,
+    QD_MAX,
+    QDD_MAX,
+    joint_chain,
+    p_6R,
+)
 
 #: The limits and the joint table are ``ttdrake.kinematics.kr6``'s (one KR6 description); the
 #: names here are the RSI side's.
@@ -104,7 +113,18 @@ class WorkspaceFence:
 
     def contains(self, q: np.ndarray) -> bool:
         """True when every checked point of the arm at joint angles ``q`` (rad) is in the box."""
-        lo = np.asarray(self.p_min)
-        hi = np.asarray(self.p_max)
-        points = forward_kinematics(q, self.p_FR)
-        return all(bool(np.all(pt >= lo) and np.all(pt <= hi)) for pt in points.values())
+        return self.margin(q) >= 0.0
+
+    def margin(self, q: np.ndarray) -> float:
+        """The smallest distance (m) from a checked point (wrist, flange, racket centre) of the
+        arm at ``q`` (rad) to a face of the box: >= 0 inside, < 0 outside. A joint move of
+        ``dq`` moves no point by more than :meth:`reach_m` * sum(|dq|), so every ``q + dq`` with
+        ``reach_m() * sum(|dq|) < margin(q)`` is inside too (the RSI guard's shortcut)."""
+        origins, R_BF = joint_chain(q)
+        points = np.vstack([origins[4:6], origins[5] + R_BF @ np.asarray(self.p_FR)])
+        return float(min(np.min(points - self.p_min), np.min(self.p_max - points)))
+
+    def reach_m(self) -> float:
+        """An upper bound (m) of the distance from any joint axis to any checked point, in any
+        configuration: the chain's lengths from joint 1's origin on, plus the racket mount."""
+        return float(np.sum(np.linalg.norm(JOINT_ORIGINS[1:], axis=1)) + np.linalg.norm(self.p_FR))

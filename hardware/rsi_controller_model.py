@@ -10,7 +10,12 @@ What a KRC4 does with the PC's reply in each cycle (FACTS.md, "KUKA RSI"), as th
   allow in one cycle (``v_max * cycle_s``); each clamp is reported, because the controller's
   monitor (AXISCORRMON) stops RSI when one binds;
 - the actual axes (AIPos) follow the set point (ASPos) ``lag_cycles`` cycles late (the servo
-  lag): the state keeps the last ``lag_cycles + 1`` set points.
+  lag): the state keeps the last ``lag_cycles + 1`` set points;
+- an *acceleration step* is reported (not clamped: the controller passes it on, the drives feel
+  it) when a timely reply changes the set-point step by more than ``a_max * cycle_s**2`` from the
+  step of the cycle before. A held cycle (no reply) is the controller's own doing and is not
+  counted, but the cycle after it is: its step is measured against the held cycle's (zero), so a
+  PC side that carries on as if its missed reply had been applied is caught.
 
 The new set point of a cycle is::
 
@@ -18,7 +23,9 @@ The new set point of a cycle is::
 
 Every clamp comparison allows :data:`CLAMP_TOLERANCE_RAD` (2e-4 deg, twice the 1e-4 deg
 resolution of the XML numbers), so a correction that rounds onto a limit in the XML does not count
-as clamped. Angles in rad, times in s. No pydrake: the emulator runs it in its own process.
+as clamped; the acceleration check allows :data:`ACCEL_TOLERANCE_RAD` (a second difference of
+values rounded to 1e-4 deg is off by up to 2e-4 deg). Angles in rad, times in s. No pydrake: the
+emulator runs it in its own process.
 """
 
 from __future__ import annotations
@@ -31,6 +38,8 @@ from ttdrake.hardware.kr6_limits import NUM_JOINTS, JointLimits
 
 #: Tolerance of every clamp comparison (rad): 2e-4 deg, the resolution of the XML numbers.
 CLAMP_TOLERANCE_RAD = float(np.deg2rad(2e-4))
+#: Tolerance of the acceleration-step check on a second difference of set points (rad).
+ACCEL_TOLERANCE_RAD = 2.0 * CLAMP_TOLERANCE_RAD
 
 
 def _frozen(value: np.ndarray, shape: tuple[int, ...], name: str) -> np.ndarray:
@@ -53,13 +62,18 @@ class AxisState:
     history: np.ndarray
     #: (6,) the absolute correction in force (held when a cycle gets no timely reply)
     correction: np.ndarray
+    #: (6,) the set-point step of the last cycle (rad); None: at rest (zeros)
+    step: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         history = np.asarray(self.history, dtype=float)
         if history.ndim != 2 or history.shape[0] < 1:
             raise ValueError("AxisState.history needs shape (lag_cycles + 1, 6), lag_cycles >= 0")
+        if self.step is None:
+            object.__setattr__(self, "step", np.zeros(NUM_JOINTS))
         shapes = {"q_setpoint": (NUM_JOINTS,), "history": (history.shape[0], NUM_JOINTS)}
         shapes["correction"] = (NUM_JOINTS,)
+        shapes["step"] = (NUM_JOINTS,)
         for name, shape in shapes.items():
             object.__setattr__(self, name, _frozen(getattr(self, name), shape, name))
 
@@ -81,10 +95,13 @@ class ClampFlags:
     window: bool  #: correction clamped to the correction window
     joint_limit: bool  #: set point clamped to the joint limits
     speed: bool  #: set-point step clamped to the per-cycle speed limit
+    #: a timely reply changed the set-point step by more than a_max * cycle_s**2 (not a clamp)
+    accel: bool = False
 
     @property
     def any(self) -> bool:
-        """True when any clamp bound: the AXISCORRMON monitor would stop RSI."""
+        """True when any clamp bound: the AXISCORRMON monitor would stop RSI. An acceleration
+        step is no clamp and is not included."""
         return self.window or self.joint_limit or self.speed
 
 
@@ -113,7 +130,8 @@ def controller_cycle(
 
     ``q_start`` is the set point at RSI start (rad, 6), the origin of the absolute corrections;
     ``correction_window_rad`` the AXISCORR +- limit (rad); ``cycle_s`` the interpolation cycle
-    (s), which with ``limits.v_max`` (rad/s) sets the largest set-point step.
+    (s), which with ``limits.v_max`` (rad/s) sets the largest set-point step and with
+    ``limits.a_max`` (rad/s^2) the largest change of step of a commanded cycle.
     """
     held = state.correction if correction is None else np.asarray(correction, dtype=float)
     tol = CLAMP_TOLERANCE_RAD
@@ -128,15 +146,19 @@ def controller_cycle(
     wanted = within - q_sp
     step = np.clip(wanted, -step_max, step_max)
     speed = bool(np.any(np.abs(step - wanted) > tol))
+    accel = correction is not None and bool(
+        np.any(np.abs(step - state.step) > limits.a_max * cycle_s**2 + ACCEL_TOLERANCE_RAD)
+    )
     q_new = q_sp + step
     history = np.vstack([state.history[1:], q_new])
     return (
-        AxisState(q_setpoint=q_new, history=history, correction=held),
-        ClampFlags(window=window, joint_limit=joint_limit, speed=speed),
+        AxisState(q_setpoint=q_new, history=history, correction=held, step=step),
+        ClampFlags(window=window, joint_limit=joint_limit, speed=speed, accel=accel),
     )
 
 
 __all__ = [
+    "ACCEL_TOLERANCE_RAD",
     "CLAMP_TOLERANCE_RAD",
     "AxisState",
     "ClampFlags",

@@ -1,48 +1,60 @@
 """The KUKA RSI driver: a UDP server in its own thread that answers every controller cycle.
 
-The controller sends one ``<Rob>`` datagram every 4 ms and expects the matching ``<Sen>`` reply
-within the cycle; a run of late cycles ends RSI (FACTS.md, "KUKA RSI"). The driver therefore runs
-outside the Drake Simulator's pace, in a thread that only waits on the socket: the diagram hands it
-joint commands with :meth:`RsiDriver.set_command` and reads :meth:`RsiDriver.state`; whatever the
-diagram does, every datagram gets an answer computed from the freshest usable command.
+The controller sends one ``<Rob>`` every cycle (4 ms, or 12 ms in the IPO mode) and expects the
+``<Sen>`` reply within it; a run of late cycles ends RSI (FACTS.md, "KUKA RSI"). So the driver
+runs in a thread of its own that only waits on the socket: the diagram hands it commands with
+:meth:`RsiDriver.set_command` and reads :meth:`RsiDriver.state`.
 
-Each cycle the driver
+Each datagram goes through :class:`~ttdrake.hardware.rsi_link.RsiLink` first: strict parsing
+(:mod:`ttdrake.hardware.rsi_messages`), the source lock (after lock-on only the locked address
+and port are answered), the IPOC rules (older: ignored; the one answered last: the same reply
+again; further ahead than the clock allows: refused) and the lost-controller rule; a refused
+datagram gets no reply (the controller holds the last correction) and its cause is counted. Then
 
-1. parses the datagram strictly (:mod:`ttdrake.hardware.rsi_messages`); a refused datagram gets no
-   reply (the controller holds the last correction) and its reason is counted and logged;
-2. ignores duplicated or reordered datagrams (IPOC not newer than the last one answered);
-3. starts a new RSI session on the first datagram, and after a silence unless the controller
-   evidently kept the old one (see ``_is_new_session``): the set point ASPos at the start of a
-   session is the origin of the absolute corrections;
-4. shapes the command with :class:`~ttdrake.hardware.rsi_guard.MotionGuard` (joint limits,
-   correction window, workspace fence, speed override, per-cycle step, watchdog ramp-down);
-5. replies ``AK = q_out - q_start`` (degrees in the XML), with ``Stop=1`` once a requested stop
-   (shutdown, Ctrl-C, e-stop input) has ramped the arm to rest, and echoes IPOC.
+1. the first datagram of a connection sets its origin: ASPos, or AIPos where the configuration
+   sends no ASPos. Corrections are absolute (``AK = q_out - origin``) and the first is 0: the
+   first command is the measured pose;
+2. when the controller went without a reply since the last one it got (its Delay counter rose,
+   whatever its counting rule, or IPOCs are missing), the guard restarts, at rest, from the
+   position the controller holds: the origin plus the last correction the driver knows it
+   applied (its own record; ASPos is not trusted after lock-on);
+3. :class:`~ttdrake.hardware.rsi_guard.MotionGuard` shapes the command (joint limits, correction
+   window, workspace fence, speed override, speed and acceleration limits for the measured
+   cycle, watchdog ramp-down);
+4. the reply carries ``AK``, with ``Stop=1`` once a requested stop (shutdown, Ctrl-C, e-stop
+   input) has ramped the arm to rest, and echoes IPOC.
 
-Timing statistics (reply latency from the kernel receive stamp to the send, late replies, the
-controller's Delay) are kept for :meth:`RsiDriver.stats`. All timestamps are ``time.monotonic``
+The driver needs ``AIPos`` and ``IPOC`` in the ``<Rob>``; ``ASPos`` (the origin) and ``Delay``
+(missed replies) are used where present. Timing statistics (reply latency from the kernel receive
+stamp to the send, its CPU time, late replies, the controller's Delay, the measured cycle) are
+kept for :meth:`RsiDriver.stats`; the last datagrams are written out on any fault
+(``fault_log_dir``; :meth:`RsiDriver.fault_dumps`). All timestamps are ``time.monotonic``
 seconds (but see lock-step); all angles are radians.
 
 Lock-step (``RsiDriverConfig.lockstep``, with a lock-step controller such as the emulator's): the
-driver's clock is virtual. Datagram k of a session (k from 0) has the time ``t_k = k *
-guard.cycle_s``, used wherever the kernel receive time is used otherwise (command staleness and
+driver's clock is virtual. A datagram ``n`` controller cycles after lock-on has the time
+``t = n * guard.cycle_s``, used wherever the cycle time is used otherwise (command staleness and
 interpolation, the stamps of the state), and it is answered only once the driver holds a command
-stamped at or after ``t_k - command_delay_s`` (it waits up to ``lockstep_timeout_s``, then answers
+stamped at or after ``t - command_delay_s`` (it waits up to ``lockstep_timeout_s``, then answers
 as it would otherwise, so the watchdog ramps). A diagram whose context time is that virtual time
 (:class:`~ttdrake.hardware.rsi_system.RsiArmSystem` sets the clock offset to 0) thus gets replies
 computed from exactly the commands it has produced, whatever the scheduling of the threads, and
 :meth:`RsiDriver.wait_for_time` gives it the state of a given cycle. Wall-clock rules stay on the
 wall clock: the lost-controller silence (at least ``lockstep_timeout_s`` in lock-step, measured
-from the reply, since the controller waits for us), the session gap and the stop timeout; the reply
-latency is measured from the end of the wait. ``close()`` answers the cycles the diagram has fed
-before it ramps down, so a lock-step run ends at the same cycle whenever ``close()`` comes.
+from the reply, since the controller waits for us) and the stop timeout; the reply latency is
+measured from the end of the wait. ``close()`` answers the cycles the diagram has fed before it
+ramps down, so a lock-step run ends at the same cycle whenever ``close()`` comes.
 
-The e-stop input is a software stop (ramp to rest, then end RSI). It is not a safety function: the
-robot's safety circuit (the teach pendant's and the cell's e-stop buttons) must stay wired.
+:meth:`RsiDriver.handle_datagram` is the whole per-datagram rule without the socket: the thread
+calls it with the kernel receive stamp, tests call it with made-up ones.
+
+The e-stop input is a software stop (ramp to rest, then end RSI), not a safety function: the
+robot's safety circuit (the pendant's and the cell's e-stop buttons) must stay wired.
 """
 
 from __future__ import annotations
 
+import gc
 import logging
 import os
 import socket
@@ -55,12 +67,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ttdrake.hardware.rsi_guard import HOLDING, GuardConfig, GuardCounters, MotionGuard
-from ttdrake.hardware.rsi_messages import (
-    RobMessage,
-    RsiMessageError,
-    SenMessage,
-    build_sen,
-    parse_rob,
+from ttdrake.hardware.rsi_link import DROP, NEW, REPEAT, Admission, FaultDump, RsiLink
+from ttdrake.hardware.rsi_messages import SenMessage, build_sen
+from ttdrake.hardware.rsi_records import (
+    DriverState,
+    DriverStats,
+    FaultLog,
+    ReplyTiming,
+    lock_memory,
 )
 from ttdrake.hardware.udp import enable_rx_timestamps, recv_timestamped
 
@@ -76,8 +90,12 @@ class RsiDriverConfig:
     controller_host: str | None = None  #: accept datagrams only from this address (None: any)
     sen_type: str = "ImFree"  #: Type attribute of <Sen>; must match the controller's config
     guard: GuardConfig = field(default_factory=GuardConfig)  #: PC-side limits and watchdog
-    lost_controller_s: float = 0.1  #: silence after which the controller counts as lost (s)
-    session_gap_s: float = 1.0  #: silence after which Delay = 0 means a restarted RSI (s)
+    #: the controller counts as lost after this many cycles without a datagram answered: its
+    #: own timeout (the ETHERNET object's), so it has ended RSI by then; only then may a new
+    #: connection start
+    lost_after_cycles: int = 100
+    #: an IPOC may advance by at most (cycles elapsed + this) increments per datagram
+    ipoc_slack_cycles: int = 10
     #: the command is evaluated this long in the past, interpolating linearly between the two
     #: newest command samples by their timestamps (s); one command period removes the aliasing
     #: between the diagram's update times and the controller's cycle
@@ -86,57 +104,21 @@ class RsiDriverConfig:
     late_reply_s: float | None = None  #: reply latency counted as late (s); None: one cycle
     latency_samples: int = 1 << 18  #: how many recent latencies to keep for percentiles
     realtime_priority: int | None = None  #: SCHED_FIFO priority for the thread (needs rights)
-    #: lock-step: virtual clock t_k = k * guard.cycle_s; answer datagram k once a command stamped
-    #: >= t_k - command_delay_s is held (see the module docstring)
+    lock_memory: bool = False  #: mlockall(current and future pages) at start (needs rights)
+    freeze_gc: bool = False  #: gc.freeze() at start: later collections skip what exists now
+    ring_size: int = 64  #: datagrams (and replies) kept for the fault dumps
+    fault_log_dir: str | None = None  #: where fault dumps are written (None: memory only)
+    #: lock-step: virtual clock t = n * guard.cycle_s; answer a datagram once a command stamped
+    #: >= t - command_delay_s is held (see the module docstring)
     lockstep: bool = False
     lockstep_timeout_s: float = 10.0  #: lock-step: longest wait for that command (s)
 
 
-#: Two times closer than this (s) are the same instant: virtual times k * cycle_s and the
+#: Two times closer than this (s) are the same instant: virtual times n * cycle_s and the
 #: diagram's context times may differ by float rounding.
 TIME_TOLERANCE_S = 1e-9
 #: How many answered datagrams' states :meth:`RsiDriver.wait_for_time` can look back on.
 ANSWERED_STATES = 64
-
-
-@dataclass(frozen=True)
-class DriverState:
-    """A consistent snapshot of what the driver knows. Times: monotonic s (the virtual clock in
-    lock-step); angles: rad."""
-
-    connected: bool  #: a controller is sending datagrams
-    session: int  #: RSI sessions seen so far (a restart of RSI starts a new one)
-    mode: str  #: the guard's mode: tracking, resuming, ramping, holding, or "idle"
-    ipoc: int  #: IPOC of the last datagram answered
-    t_measured: float  #: kernel receive time of that datagram (its virtual time in lock-step)
-    q_measured: np.ndarray  #: AIPos, actual axis angles
-    q_setpoint: np.ndarray  #: ASPos, the controller's axis set point
-    v_estimated: np.ndarray  #: joint velocity from successive AIPos (rad/s)
-    q_start: np.ndarray  #: set point at RSI start (the origin of the absolute corrections)
-    q_sent: np.ndarray  #: last commanded absolute joint position sent
-    controller_delay: int  #: Delay D of the last datagram (consecutive late cycles)
-    estop: bool  #: the e-stop input is latched
-    stop_sent: bool  #: Stop=1 has been sent in this session
-
-
-@dataclass(frozen=True)
-class DriverStats:
-    """Counters and timing of the driver since it started."""
-
-    datagrams: int  #: datagrams received
-    replies: int  #: replies sent
-    rejected: dict[str, int]  #: refused datagrams by reason
-    stale_datagrams: int  #: duplicated or reordered datagrams ignored
-    sessions: int  #: RSI sessions
-    lost_events: int  #: times the controller went silent
-    late_replies: int  #: replies slower than late_reply_s
-    latency_ms_p50: float  #: reply latency, median (ms)
-    latency_ms_p99: float  #: reply latency, 99th percentile (ms)
-    latency_ms_max: float  #: reply latency, worst (ms)
-    max_controller_delay: int  #: largest Delay D reported by the controller
-    commands_rejected: int  #: commands refused by set_command (non-finite or wrong shape)
-    guard: GuardCounters  #: how often the guard changed commands, summed over sessions
-    lockstep_timeouts: int = 0  #: lock-step datagrams answered without a timely command
 
 
 class RsiDriver:
@@ -153,14 +135,15 @@ class RsiDriver:
         on_event: Callable[[str, str], None] | None = None,
     ) -> None:
         self.config = config or RsiDriverConfig()
+        cfg = self.config
         self._on_event = on_event
         self._lock = threading.Lock()
         #: signalled when a command arrives, a stop is requested or a datagram was answered
         self._cond = threading.Condition(self._lock)
         self._sock: socket.socket | None = None
         self._thread: threading.Thread | None = None
+        self._fault_log = FaultLog(cfg.fault_log_dir)
         self._closing = threading.Event()
-        self._finished = threading.Event()
         self._command: np.ndarray | None = None
         self._t_command = -np.inf
         self._previous_command: np.ndarray | None = None
@@ -169,11 +152,18 @@ class RsiDriver:
         self._estop = False
         self._guard: MotionGuard | None = None
         self._guard_totals = GuardCounters()
-        self._connected = False
-        self._session = 0
-        self._k = -1  #: index of the last datagram answered in this session
-        self._last_ipoc = -1
-        self._t_last_rx = -np.inf  #: wall time the controller was last heard (reply in lock-step)
+        self._link = RsiLink(
+            cycle_s=cfg.guard.cycle_s,
+            lost_after_cycles=cfg.lost_after_cycles,
+            lockstep=cfg.lockstep,
+            lockstep_timeout_s=cfg.lockstep_timeout_s,
+            controller_host=cfg.controller_host,
+            ipoc_slack_cycles=cfg.ipoc_slack_cycles,
+            ring_size=cfg.ring_size,
+            on_dump=self._fault_log.take,
+        )
+        self._held = np.zeros(6)  #: the correction the controller holds, by our record (rad)
+        self._sent = np.zeros(6)  #: the correction of the last reply (rad)
         self._q_measured = np.full(6, np.nan)
         self._q_setpoint = np.full(6, np.nan)
         self._v_estimated = np.zeros(6)
@@ -181,11 +171,14 @@ class RsiDriver:
         self._delay = 0
         self._stop_sent = False
         self._t_stop_requested: float | None = None
+        self._t_reply_ref = 0.0  #: lock-step: when the reply's command wait ended
+        self._stop_pending = False  #: a Stop=1 reply is on its way: report it once sent
+        #: (cycle time, previous AIPos or None, its time) of the cycle answered last, until its
+        #: bookkeeping is done after the send
+        self._post: tuple[float, np.ndarray | None, float] | None = None
         self._counts: Counter[str] = Counter()
-        self._rejected: Counter[str] = Counter()
         self._max_delay = 0
-        self._latency = np.zeros(self.config.latency_samples)
-        self._latency_n = 0
+        self._timing = ReplyTiming(cfg.latency_samples)
         self._last_log = -np.inf
         self._mode_log: deque[tuple[float, str]] = deque(maxlen=4096)
         self._answered: deque[tuple[float, DriverState]] = deque(maxlen=ANSWERED_STATES)
@@ -207,6 +200,11 @@ class RsiDriver:
         sock.settimeout(0.01)
         enable_rx_timestamps(sock)
         self._sock = sock
+        if self.config.lock_memory:
+            lock_memory()
+        if self.config.freeze_gc:
+            gc.freeze()
+        self._fault_log.start()
         self._thread = threading.Thread(target=self._run, name="rsi-driver", daemon=True)
         self._thread.start()
         return self
@@ -225,6 +223,7 @@ class RsiDriver:
         self._thread.join(timeout_s if timeout_s is not None else self.config.stop_timeout_s + 1.0)
         if self._sock is not None:
             self._sock.close()
+        self._fault_log.close()
 
     def __enter__(self) -> RsiDriver:
         return self.start()
@@ -299,11 +298,12 @@ class RsiDriver:
     def _state_locked(self) -> DriverState:
         """The current state; the caller holds the lock."""
         g = self._guard
+        connected = self._link.connected
         return DriverState(
-            connected=self._connected,
-            session=self._session,
-            mode=g.mode if (g is not None and self._connected) else "idle",
-            ipoc=self._last_ipoc,
+            connected=connected,
+            session=self._link.connections,
+            mode=g.mode if (g is not None and connected) else "idle",
+            ipoc=self._link.last_ipoc,
             t_measured=self._t_measured,
             q_measured=self._q_measured.copy(),
             q_setpoint=self._q_setpoint.copy(),
@@ -318,33 +318,41 @@ class RsiDriver:
     def stats(self) -> DriverStats:
         """Counters and latency percentiles since start."""
         with self._lock:
-            n = min(self._latency_n, self._latency.size)
-            lat = self._latency[:n] * 1000.0
-            pct = np.percentile(lat, [50, 99]) if n else np.array([np.nan, np.nan])
+            lat = self._timing.latencies_ms()
+            pct = np.percentile(lat, [50, 99]) if lat.size else np.array([np.nan, np.nan])
+            cpu = self._timing.cpu_us()
             totals = GuardCounters(**self._guard_totals.__dict__)
             if self._guard is not None:
                 for k, v in self._guard.counters.__dict__.items():
                     setattr(totals, k, getattr(totals, k) + v)
+            link = self._link.counts
+            events = ("lost", "repeated_ipoc", "missed_replies", "dumps_suppressed")
+            cycle = self._link.cycle_measured_s
             return DriverStats(
                 datagrams=self._counts["datagrams"],
                 replies=self._counts["replies"],
-                rejected=dict(self._rejected),
-                stale_datagrams=self._counts["stale"],
-                sessions=self._session,
-                lost_events=self._counts["lost"],
+                rejected={k: v for k, v in link.items() if k not in events},
+                stale_datagrams=link["stale_ipoc"],
+                sessions=self._link.connections,
+                lost_events=link["lost"],
                 late_replies=self._counts["late"],
                 latency_ms_p50=float(pct[0]),
                 latency_ms_p99=float(pct[1]),
-                latency_ms_max=float(lat.max()) if n else float("nan"),
+                latency_ms_max=float(lat.max()) if lat.size else float("nan"),
                 max_controller_delay=self._max_delay,
                 commands_rejected=self._counts["commands_rejected"],
                 guard=totals,
                 lockstep_timeouts=self._counts["lockstep_timeouts"],
+                repeated_ipoc=link["repeated_ipoc"],
+                missed_replies=link["missed_replies"],
+                cycle_measured_ms=float("nan") if cycle is None else cycle * 1000.0,
+                cpu_us_per_reply_p50=float(np.median(cpu)) if cpu.size else float("nan"),
+                fault_dumps=self._fault_log.count,
             )
 
     def mode_changes(self) -> list[tuple[float, str]]:
-        """Recent guard mode changes as (receive time on ``time.monotonic`` s, or the virtual
-        time in lock-step; new mode), oldest first (up to 4096): when the watchdog ramped, when
+        """Recent guard mode changes as (cycle time on ``time.monotonic`` s, or the virtual time
+        in lock-step; new mode), oldest first (up to 4096): when the watchdog ramped, when
         tracking resumed."""
         with self._lock:
             return list(self._mode_log)
@@ -352,12 +360,17 @@ class RsiDriver:
     def latencies_ms(self) -> np.ndarray:
         """The recorded reply latencies (ms), oldest first (up to ``latency_samples``)."""
         with self._lock:
-            n = self._latency_n
-            cap = self._latency.size
-            if n <= cap:
-                return self._latency[:n] * 1000.0
-            i = n % cap
-            return np.concatenate([self._latency[i:], self._latency[:i]]) * 1000.0
+            return self._timing.latencies_ms()
+
+    def cpu_us_per_reply(self) -> np.ndarray:
+        """The recorded thread CPU times per reply (us), oldest first."""
+        with self._lock:
+            return self._timing.cpu_us()
+
+    def fault_dumps(self) -> list[FaultDump]:
+        """The last fault dumps (up to 16), oldest first."""
+        with self._lock:
+            return self._fault_log.dumps()
 
     # ----------------------------------------------------------------------------- the loop
     def _event(self, kind: str, message: str) -> None:
@@ -378,139 +391,158 @@ class RsiDriver:
         self._set_priority()
         sock = self._sock
         assert sock is not None
-        try:
-            while True:
-                try:
-                    data, addr, t_rx = recv_timestamped(sock, 2048)
-                except (TimeoutError, InterruptedError):
-                    if self._check_lost_and_finished(time.monotonic()):
-                        return
-                    continue
-                except OSError:
+        while True:
+            try:
+                data, addr, t_rx = recv_timestamped(sock, 2048)
+            except (TimeoutError, InterruptedError):
+                if self._check_lost_and_finished(time.monotonic(), quiet=True):
                     return
-                if self._handle(sock, data, addr, t_rx):
-                    return
-                if self._check_lost_and_finished(time.monotonic()):
-                    return
-        finally:
-            self._finished.set()
+                continue
+            except OSError:
+                return
+            cpu0 = time.thread_time()
+            reply = self._reply_for(data, addr, t_rx)
+            if reply is not None:
+                self._send(sock, reply, addr, t_rx, cpu0)
+            self._after_reply()  # the bookkeeping that the reply need not wait for
+            if self._check_lost_and_finished(time.monotonic(), quiet=False):
+                return
 
-    def _check_lost_and_finished(self, now: float) -> bool:
-        """Report a lost controller; True when the loop should end."""
-        cfg = self.config
-        # A lock-step controller may pause as long as it likes (it is not real time): only a
-        # silence as long as its own timeout means it is gone.
-        lost_s = cfg.lost_controller_s
-        if cfg.lockstep:
-            lost_s = max(lost_s, cfg.lockstep_timeout_s)
+    def _check_lost_and_finished(self, now: float, quiet: bool) -> bool:
+        """Report a lost controller (only on a quiet socket: after a stall of this thread the
+        queued datagrams' stamps, not ``now``, tell whether the controller went silent); True
+        when the loop should end."""
         with self._lock:
-            lost = self._connected and now - self._t_last_rx > lost_s
-            if lost:
-                self._connected = False
-                self._counts["lost"] += 1
+            lost = quiet and self._link.check_lost(now)
             closing = self._closing.is_set()
-            done = closing and (not self._connected or self._stop_sent)
+            done = closing and (not self._link.connected or self._stop_sent)
             if closing and self._t_stop_requested is not None:
                 waited = now - self._t_stop_requested
                 done = done or waited > self.config.stop_timeout_s + 0.5
         if lost:
-            self._event("lost", f"no datagram for {lost_s * 1000:.0f} ms")
+            self._event("lost", f"no datagram for {self._link.lost_after_s() * 1000:.0f} ms")
         return done
 
-    def _reject(self, reason: str, message: str, t: float) -> None:
-        self._rejected[reason] += 1
-        if t - self._last_log > 1.0:
-            self._last_log = t
-            LOGGER.warning("RSI datagram refused (%s): %s", reason, message)
-
-    def _handle(self, sock: socket.socket, data: bytes, addr: tuple[str, int], t_rx: float) -> bool:
-        """Answer one datagram received at ``t_rx`` (kernel stamp, monotonic s). True when the
-        loop should end (Stop sent on shutdown)."""
-        cfg = self.config
-        with self._lock:
-            self._counts["datagrams"] += 1
-            if cfg.controller_host is not None and addr[0] != cfg.controller_host:
-                self._reject("foreign_source", f"datagram from {addr[0]}", t_rx)
-                return False
-            try:
-                msg = parse_rob(data)
-            except RsiMessageError as err:
-                self._reject(err.reason, str(err), t_rx)
-                return False
-            new_session = self._is_new_session(msg, t_rx)
-            if not new_session and msg.ipoc <= self._last_ipoc:
-                self._counts["stale"] += 1
-                return False
-            k = 0 if new_session else self._k + 1
-            # t: the datagram's time on the driver's clock; t_wall: when the controller was last
-            # heard, on the wall clock (in lock-step the end of our wait: it waited for us).
-            t, t_wall = t_rx, t_rx
-            fed = False  # lock-step: the diagram has produced the command this cycle needs
-            if cfg.lockstep:
-                t = k * cfg.guard.cycle_s
-                fed = self._await_command(t)
-                t_wall = time.monotonic()
-            if new_session:
-                self._start_session(msg.q_setpoint)
-            else:
-                self._estimate_velocity(msg.q_actual, t)
-            guard = self._guard
-            assert guard is not None
-            self._k = k
-            self._connected = True
-            self._t_last_rx = t_wall
-            self._last_ipoc = msg.ipoc
-            self._q_measured = msg.q_actual
-            self._q_setpoint = msg.q_setpoint
-            self._t_measured = t
-            self._delay = msg.delay
-            self._max_delay = max(self._max_delay, msg.delay)
-            # In lock-step close() lets every cycle the diagram has fed be answered as usual,
-            # so where a run ends does not depend on when close() came; the e-stop acts at once.
-            stopping = self._estop or (self._closing.is_set() and not fed)
-            fresh = (
-                self._command is not None
-                and t - self._t_command <= cfg.guard.stale_command_s
-                and not stopping
-            )
-            if msg.delay > 0 and not new_session:
-                guard.resync(msg.q_setpoint)
-            mode_before = guard.mode
-            guard.step(self._interpolated_command(t), usable=fresh)
-            if guard.mode != mode_before or new_session:
-                self._mode_log.append((t, guard.mode))
-            stop = None
-            if stopping:
-                t_req = self._t_stop_requested if self._t_stop_requested is not None else t_wall
-                at_rest = guard.mode == HOLDING
-                if at_rest or t_wall - t_req > cfg.stop_timeout_s:
-                    stop = True
-            reply = build_sen(
-                SenMessage(
-                    ipoc=msg.ipoc, correction=guard.correction, stop=stop, sen_type=cfg.sen_type
-                )
-            )
+    def _send(
+        self, sock: socket.socket, reply: bytes, addr: tuple[str, int], t_rx: float, cpu0: float
+    ) -> None:
         try:
             sock.sendto(reply, addr)
         except OSError as err:
-            self._reject("send_failed", str(err), t_wall)
-            return False
-        latency = time.monotonic() - t_wall
+            with self._lock:
+                self._counts["send_failed"] += 1
+            LOGGER.warning("RSI reply not sent: %s", err)
+            return
+        t_sent = time.monotonic()
+        cpu = time.thread_time() - cpu0
         with self._lock:
+            # Latency from the kernel stamp (in lock-step from the end of the command wait).
+            t_ref = self._t_reply_ref if self.config.lockstep else t_rx
+            latency = t_sent - t_ref
+            self._timing.record(latency, cpu)
             self._counts["replies"] += 1
-            self._latency[self._latency_n % self._latency.size] = latency
-            self._latency_n += 1
-            late_s = cfg.late_reply_s if cfg.late_reply_s is not None else cfg.guard.cycle_s
-            if latency > late_s:
+            late_s = self.config.late_reply_s
+            if latency > (late_s if late_s is not None else self.config.guard.cycle_s):
                 self._counts["late"] += 1
-            if stop:
-                self._stop_sent = True
+        if self._stop_pending:
+            self._stop_pending = False
+            self._event("stop", "Stop=1 sent: RSI ends on the controller")
+
+    def handle_datagram(self, data: bytes, addr: tuple[str, int], t_rx: float) -> bytes | None:
+        """The reply to one datagram received at ``t_rx`` (kernel stamp, monotonic s), or None
+        when it gets none. Updates the state as if the reply had been sent (the thread sends
+        it). In lock-step it may wait for the diagram's command (see the module docstring)."""
+        reply = self._reply_for(data, addr, t_rx)
+        self._after_reply()
+        return reply
+
+    def _after_reply(self) -> None:
+        """After the reply is out: the velocity estimate and the state snapshot of the cycle
+        answered (what :meth:`wait_for_time` waits for)."""
+        with self._lock:
+            post, self._post = self._post, None
+            if post is None:
+                return
+            t, q_previous, t_previous = post
+            elapsed = t - t_previous
+            if q_previous is not None and elapsed > TIME_TOLERANCE_S:
+                self._v_estimated = (self._q_measured - q_previous) / elapsed
             self._answered.append((t, self._state_locked()))
             self._cond.notify_all()
+
+    def _reply_for(self, data: bytes, addr: tuple[str, int], t_rx: float) -> bytes | None:
+        """The reply (lock taken here); the bookkeeping is left to :meth:`_after_reply`."""
+        with self._lock:
+            lost_before = self._link.counts["lost"]
+            self._counts["datagrams"] += 1
+            t_wall = time.monotonic()
+            adm = self._link.admit(data, addr, t_rx, t_wall)
+            lost = self._link.counts["lost"] > lost_before
+            if adm.kind == DROP:
+                reply = None
+            elif adm.kind == REPEAT:
+                reply = adm.reply
+                self._t_reply_ref = t_wall
+            else:
+                reply = self._answer_locked(adm, t_wall)
+        if lost:
+            self._event("lost", "the controller was silent; a new connection starts")
+        return reply
+
+    def _answer_locked(self, adm: Admission, t_wall: float) -> bytes:
+        """Shape and build the reply for an admitted NEW or CYCLE datagram (lock held)."""
+        cfg = self.config
+        msg = adm.msg
+        t = adm.t
+        fed = False  # lock-step: the diagram has produced the command this cycle needs
+        if cfg.lockstep:
+            fed = self._await_command(t)
+            t_wall = time.monotonic()
+        self._t_reply_ref = t_wall
+        new = adm.kind == NEW
+        if new:
+            origin = msg.q_setpoint if msg.q_setpoint is not None else msg.q_actual
+            self._start_session(origin)
+        self._post = (t, None if new else self._q_measured, self._t_measured)
+        guard = self._guard
+        assert guard is not None
+        if not new:
+            if adm.applied:
+                self._held = self._sent
+            if adm.held:  # it held the last correction it applied: restart from there, at rest
+                guard.resync(guard.q_start + self._held)
+        self._q_measured = msg.q_actual
+        self._q_setpoint = msg.q_setpoint if msg.q_setpoint is not None else np.full(6, np.nan)
+        self._t_measured = t
+        self._delay = msg.delay
+        self._max_delay = max(self._max_delay, msg.delay)
+        # In lock-step close() lets every cycle the diagram has fed be answered as usual, so
+        # where a run ends does not depend on when close() came; the e-stop acts at once.
+        stopping = self._estop or (self._closing.is_set() and not fed)
+        fresh = (
+            self._command is not None
+            and t - self._t_command <= cfg.guard.stale_command_s
+            and not stopping
+        )
+        mode_before = guard.mode
+        if not new or stopping:  # a connection's first reply commands its origin: AK = 0
+            guard.step(self._interpolated_command(t), usable=fresh, dt=adm.dt)
+        if guard.mode != mode_before or new:
+            self._mode_log.append((t, guard.mode))
+        stop = None
+        if stopping:
+            t_req = self._t_stop_requested if self._t_stop_requested is not None else t_wall
+            if guard.mode == HOLDING or t_wall - t_req > cfg.stop_timeout_s:
+                stop = True
+        self._sent = guard.correction
+        reply = build_sen(
+            SenMessage(ipoc=msg.ipoc, correction=self._sent, stop=stop, sen_type=cfg.sen_type)
+        )
+        self._link.answered(reply, t_wall)
         if stop:
-            self._event("stop", "Stop=1 sent: RSI ends on the controller")
-            return self._closing.is_set() or self._estop
-        return False
+            self._stop_sent = True
+            self._stop_pending = True
+        return reply
 
     def _await_command(self, t: float) -> bool:
         """Lock-step: wait (the lock held, released while waiting) until the diagram has
@@ -532,26 +564,6 @@ class RsiDriver:
             )
         return fed
 
-    def _is_new_session(self, msg: RobMessage, t_rx: float) -> bool:
-        """Whether ``msg`` starts a new RSI session (a new start pose for the corrections).
-
-        In absolute mode a wrong answer commands a jump, so the rule is conservative: after a
-        silence the old session goes on when the controller still holds the set point we last saw
-        (ASPos within the steps it may have applied since) and either reports the cycles it
-        waited (Delay > 0) or the silence was shorter than ``session_gap_s`` (a restart of RSI on
-        the controller runs a KRL program and takes longer). Anything else is a new session.
-        """
-        if self._guard is None:
-            return True
-        if msg.ipoc + 1_000_000 < self._last_ipoc:  # IPOC jumped far backwards
-            return True
-        if self._connected:
-            return False
-        tol = 2.0 * float(np.max(self._guard.step_max)) + 1e-4
-        same_pose = bool(np.all(np.abs(msg.q_setpoint - self._q_setpoint) <= tol))
-        short_gap = t_rx - self._t_last_rx <= self.config.session_gap_s
-        return not (same_pose and (msg.delay > 0 or short_gap))
-
     def _interpolated_command(self, t: float) -> np.ndarray | None:
         """The command at ``t - command_delay_s`` (rad), linear between the two newest samples and
         held at the ends (never extrapolated). A time within :data:`TIME_TOLERANCE_S` of a sample
@@ -568,20 +580,19 @@ class RsiDriver:
         s = (t_eval - t0) / (t1 - t0)
         return q0 + s * (q1 - q0)
 
-    def _start_session(self, q_setpoint: np.ndarray) -> None:
+    def _start_session(self, origin: np.ndarray) -> None:
+        """A new connection: the guard starts at ``origin`` (rad) with zero correction."""
         if self._guard is not None:
             for k, v in self._guard.counters.__dict__.items():
                 setattr(self._guard_totals, k, getattr(self._guard_totals, k) + v)
-        self._guard = MotionGuard(self.config.guard, q_setpoint)
-        self._session += 1
+        self._guard = MotionGuard(self.config.guard, origin)
+        self._held = np.zeros(6)
+        self._sent = np.zeros(6)
         self._stop_sent = False
         self._answered.clear()  # the virtual clock restarts at 0
         self._v_estimated = np.zeros(6)
-        self._counts["sessions"] += 1
-        if self._session > 1:
-            LOGGER.warning("RSI session %d started (controller restarted RSI)", self._session)
+        if self._link.connections > 1:
+            LOGGER.warning("RSI connection %d started", self._link.connections)
 
-    def _estimate_velocity(self, q_actual: np.ndarray, t: float) -> None:
-        cycle = self.config.guard.cycle_s
-        cycles = max(1, round((t - self._t_measured) / cycle))
-        self._v_estimated = (q_actual - self._q_measured) / (cycles * cycle)
+
+__all__ = ["ANSWERED_STATES", "DriverState", "DriverStats", "RsiDriver", "RsiDriverConfig"]

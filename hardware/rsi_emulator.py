@@ -2,21 +2,32 @@
 
 It behaves like the controller side of RSI as open drivers describe it (FACTS.md, "KUKA RSI"):
 
-- every ``cycle_s`` (4 ms) it sends one ``<Rob Type="KUKA">`` datagram to the PC (the driver's
-  address) with the actual and set-point axis angles, the Cartesian flange pose, ``Delay`` and a
-  cycle counter ``IPOC`` (milliseconds, so it grows by 4 per cycle);
+- every ``cycle_s`` (4 ms, or 12 ms in the IPO mode) it sends one ``<Rob Type="KUKA">`` datagram
+  to the PC (the driver's address) with the actual and set-point axis angles, the Cartesian
+  flange pose, ``Delay`` and a cycle counter ``IPOC`` (by default it grows by the cycle in ms, 4
+  or 12, per cycle; ``ipoc_increment=1`` counts cycles);
 - a reply counts as on time when a valid ``<Sen>`` with the same IPOC arrives before the reply
   deadline (``reply_deadline_s``, default one cycle); otherwise the cycle is late and the last
   correction is held (the AXISCORR "hold last value" option);
-- ``Delay`` reports the number of *consecutive* late cycles; it falls back to 0 when a timely reply
-  arrives; when it reaches ``timeout_cycles`` (100, 0.4 s at 4 ms) RSI ends with reason "timeout";
+- ``Delay`` reports late cycles by ``delay_rule``: "consecutive" (it falls back to 0 when a timely
+  reply arrives) or "cumulative" (all late cycles so far; it never falls back), as controllers
+  and public simulators differ; either way, when ``timeout_cycles`` (100, 0.4 s at 4 ms) late
+  cycles come in a row RSI ends with reason "timeout";
 - corrections are absolute (AXISCORR absolute mode): set point = start pose + AK. They are clamped
   to the correction window (``+- correction_window_rad``, AXISCORR limits), to the software joint
   limits and to the per-cycle step the axis speed limits allow. Each clamp is counted as a limit
   violation; with ``stop_on_violation`` (the AXISCORRMON monitor) RSI ends with reason "limit";
 - ``Stop=1`` in a reply ends RSI with reason "stop";
 - the actual axis angles follow the set point ``lag_cycles`` cycles late (the servo lag), which is
-  the tracking error this controller model allows.
+  the tracking error this controller model allows;
+- acceleration steps (a timely reply changing the set-point step by more than ``a_max *
+  cycle_s**2``) are counted, not clamped.
+
+Controller variants (``EmulatorConfig``), each seen on some controller, configuration or public
+simulator: the root's type attribute spelled ``Type`` or ``TYPE`` (``type_attribute``); ASPos not
+sent (``send_aspos=False``); the two Delay rules; IPOC increments of 1 or of the cycle in ms; 4 and
+12 ms cycles; and ``resend_ipoc``: after a missing reply the next cycle re-sends the same datagram
+(same IPOC, same bytes) instead of a new one, until a reply comes or the timeout rule ends RSI.
 
 The per-cycle rule (absolute corrections, the three clamps, the servo lag) is
 :func:`~ttdrake.hardware.rsi_controller_model.controller_cycle`; this module adds the network,
@@ -26,13 +37,18 @@ the clock and the fault injection around it. RSI starts from :data:`RSI_START_Q`
 Lock-step mode (``EmulatorConfig.lockstep``), as some controller simulators offer: the emulator
 does not follow the wall clock. After the ``<Rob>`` of cycle k it waits for the reply with that
 IPOC for as long as it takes (up to ``lockstep_timeout_s``, after which RSI ends with reason
-"timeout"), applies it and sends the next ``<Rob>`` at once. Every cycle is on time (Delay stays
-0) and the recorded cycle times are ``k * cycle_s``, so with a lock-step
-:class:`~ttdrake.hardware.rsi_driver.RsiDriver` a run is the same whatever the thread scheduling.
+"timeout"), applies it and sends the next ``<Rob>`` at once. The recorded cycle times are ``k *
+cycle_s``, so with a lock-step :class:`~ttdrake.hardware.rsi_driver.RsiDriver` a run is the same
+whatever the thread scheduling.
 
 The emulator also injects faults on its own side of the link at given cycles (for the soak
-benchmark): dropped, duplicated, reordered, malformed (truncated or NaN-bearing) and oversized
-datagrams, and dropped replies.
+benchmark and the tests): dropped, duplicated, reordered, malformed (truncated or NaN-bearing) and
+oversized datagrams, and dropped replies. In lock-step a fault that withholds the datagram
+(dropped, malformed, NaN, oversized: the driver must not answer it) makes its cycle late at once,
+without waiting, and a dropped reply is received and discarded (late; with ``resend_ipoc`` the
+datagram is re-sent at once instead): every cycle's outcome is decided by the fault schedule, not
+by the scheduling of the threads, and a wrong reply to a withheld datagram still shows up (as a
+stale reply in the next cycle).
 
 This module does not import pydrake, so it starts quickly in a separate process.
 """
@@ -81,8 +97,9 @@ EMULATOR_FAULTS = (
     "nan_field",
     "oversized",
 )
-#: Faults that still leave every cycle a valid reply (the driver ignores the stale copies).
-LOCKSTEP_FAULTS = ("duplicate", "reorder")
+#: Faults that withhold the datagram from the driver: no reply can come for their cycle.
+WITHHELD_FAULTS = ("drop_rob", "malformed", "nan_field", "oversized")
+DELAY_RULES = ("consecutive", "cumulative")
 
 
 @dataclass
@@ -101,6 +118,12 @@ class EmulatorConfig:
     lag_cycles: int = 1  #: actual axes follow the set point this many cycles late
     sen_type: str = "ImFree"  #: expected Type of <Sen> replies
     ipoc_start: int = 1000  #: first IPOC value
+    ipoc_increment: int | None = None  #: IPOC growth per cycle; None: the cycle in ms (4 or 12)
+    delay_rule: str = "consecutive"  #: Delay counts "consecutive" or "cumulative" late cycles
+    type_attribute: str = "Type"  #: spelling of the <Rob> type attribute: "Type" or "TYPE"
+    send_aspos: bool = True  #: send ASPos (some RSI configurations do not)
+    #: after a missing reply, re-send the same datagram (IPOC) instead of a new one
+    resend_ipoc: bool = False
     stop_on_violation: bool = True  #: end RSI when a correction needed clamping (AXISCORRMON)
     history_cycles: int = 200_000  #: how many cycles of axis history to record
     max_cycles: int | None = None  #: end the run ("shutdown") after this many cycles
@@ -115,14 +138,12 @@ class EmulatorConfig:
         bad = set(self.faults.values()) - set(EMULATOR_FAULTS)
         if bad:
             raise ValueError(f"unknown emulator faults {sorted(bad)}; known: {EMULATOR_FAULTS}")
-        withheld = set(self.faults.values()) - set(LOCKSTEP_FAULTS)
-        if self.lockstep and withheld:
-            # Each of these leaves a cycle without a valid reply, which in lock-step is a wait
-            # of lockstep_timeout_s followed by the end of RSI: never what a test wants.
-            raise ValueError(
-                f"faults {sorted(withheld)} withhold a datagram or its reply and would end a "
-                f"lock-step run by its timeout; lock-step allows only {LOCKSTEP_FAULTS}"
-            )
+        if self.delay_rule not in DELAY_RULES:
+            raise ValueError(f"delay_rule must be one of {DELAY_RULES}, got {self.delay_rule!r}")
+        if self.type_attribute not in ("Type", "TYPE"):
+            raise ValueError(f"type_attribute must be Type or TYPE, got {self.type_attribute!r}")
+        if self.ipoc_increment is not None and self.ipoc_increment < 1:
+            raise ValueError("ipoc_increment must be >= 1")
         if self.lockstep_timeout_s <= 0.0:
             raise ValueError("lockstep_timeout_s must be positive")
         if self.timeout_cycles < 1 or self.lag_cycles < 0 or self.cycle_s <= 0.0:
@@ -144,6 +165,8 @@ class EmulatorReport:
     window_violations: int = 0  #: corrections clamped to the correction window
     joint_limit_violations: int = 0  #: set points clamped to the joint limits
     speed_violations: int = 0  #: set point steps clamped to the axis speed limits
+    accel_violations: int = 0  #: timely replies that changed the set-point step beyond a_max
+    resent: int = 0  #: datagrams re-sent with the IPOC of a cycle that got no reply
     schedule_slips: int = 0  #: times the emulator itself fell a cycle behind its schedule
     q_setpoint_last: list[float] = field(default_factory=list)  #: latest ASPos (rad)
     realtime: bool = False  #: the loop ran with SCHED_FIFO priority
@@ -155,10 +178,24 @@ class EmulatorReport:
     q_actual: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))  #: AIPos (rad)
     timely_mask: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  #: per cycle
     send_lateness_s: np.ndarray = field(default_factory=lambda: np.zeros(0))  #: send - schedule
+    #: per cycle: bit 1 window, 2 joint limit, 4 speed, 8 acceleration violation
+    violation_mask: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))
 
     @property
     def limit_violations(self) -> int:
+        """Clamped corrections: window, joint limit and speed (acceleration steps are apart)."""
         return self.window_violations + self.joint_limit_violations + self.speed_violations
+
+
+#: The per-cycle history arrays of :class:`EmulatorReport`.
+_HISTORY_FIELDS = (
+    "t",
+    "q_setpoint",
+    "q_actual",
+    "timely_mask",
+    "send_lateness_s",
+    "violation_mask",
+)
 
 
 class RsiEmulator:
@@ -179,6 +216,7 @@ class RsiEmulator:
         self._q_act = np.zeros((n, 6))
         self._timely = np.zeros(n, dtype=bool)
         self._send_late = np.zeros(n)
+        self._violations = np.zeros(n, dtype=np.int8)
         self._rng = np.random.default_rng(0)
 
     @property
@@ -214,8 +252,9 @@ class RsiEmulator:
                 **{
                     k: (list(v) if isinstance(v, list) else dict(v) if isinstance(v, dict) else v)
                     for k, v in r.__dict__.items()
-                    if k not in ("t", "q_setpoint", "q_actual", "timely_mask", "send_lateness_s")
+                    if k not in _HISTORY_FIELDS
                 },
+                violation_mask=self._violations[:n].copy(),
                 timely_mask=self._timely[:n].copy(),
                 send_lateness_s=self._send_late[:n].copy(),
                 t=self._t[:n].copy(),
@@ -241,8 +280,11 @@ class RsiEmulator:
             deadline_s = cfg.lockstep_timeout_s
         q_start = np.asarray(cfg.q_start, dtype=float)
         axes = initial_axis_state(q_start, cfg.lag_cycles)
+        increment = cfg.ipoc_increment or max(1, int(round(cfg.cycle_s * 1000.0)))
         consecutive_late = 0
+        total_late = 0
         previous_datagram = b""
+        resend: tuple[int, bytes] | None = None  # (IPOC, datagram) to re-send this cycle
         t0 = time.monotonic()
         k = 0
         rep = self.report
@@ -265,26 +307,30 @@ class RsiEmulator:
                         t0 -= wait
                         t_send -= wait
                         rep.schedule_slips += 1
-                ipoc = cfg.ipoc_start + int(round(k * cfg.cycle_s * 1000.0))
                 q_sp = axes.q_setpoint
                 q_act = axes.q_actual
-                p, R = flange_pose(q_act)
-                p_sp, R_sp = flange_pose(q_sp)
-                datagram = build_rob(
-                    RobMessage(
-                        ipoc=ipoc,
-                        q_actual=q_act,
-                        q_setpoint=q_sp,
-                        delay=consecutive_late,
-                        X_actual=CartesianPose(p=p, abc=kuka_abc(R)),
-                        X_setpoint=CartesianPose(p=p_sp, abc=kuka_abc(R_sp)),
-                    )
-                )
                 fault = cfg.faults.get(k)
+                if resend is not None:
+                    ipoc, datagram = resend
+                    rep.resent += 1
+                else:
+                    ipoc = cfg.ipoc_start + k * increment
+                    delay = consecutive_late if cfg.delay_rule == "consecutive" else total_late
+                    datagram = self._rob(ipoc, q_act, q_sp, delay)
                 t_sent = time.monotonic()
                 self._send_with_fault(sock, dest, datagram, previous_datagram, fault)
                 previous_datagram = datagram
-                reply = self._await_reply(sock, ipoc, t_sent + deadline_s, fault == "drop_sen")
+                # withheld: no reply can come for this cycle (a wrong one shows up later)
+                withheld = fault in WITHHELD_FAULTS or fault == "drop_sen"
+                if cfg.lockstep and fault in WITHHELD_FAULTS:
+                    reply = None  # late at once
+                else:
+                    reply = self._await_reply(sock, ipoc, t_sent + deadline_s, fault == "drop_sen")
+                    if reply is None and cfg.lockstep and fault == "drop_sen" and cfg.resend_ipoc:
+                        sock.sendto(datagram, dest)  # lock-step: re-send at once
+                        rep.resent += 1
+                        withheld = False
+                        reply = self._await_reply(sock, ipoc, time.monotonic() + deadline_s, False)
                 with self._lock:
                     if k < cfg.history_cycles:
                         self._t[k] = t_send if cfg.lockstep else t_sent
@@ -300,16 +346,20 @@ class RsiEmulator:
                         if cfg.lockstep and self._stop.is_set():
                             break  # stopped while waiting: "shutdown", not a late cycle
                         consecutive_late += 1
+                        total_late += 1
                         rep.late += 1
                         rep.max_consecutive_late = max(rep.max_consecutive_late, consecutive_late)
-                        if consecutive_late >= cfg.timeout_cycles or cfg.lockstep:
+                        timed_out = cfg.lockstep and not withheld  # waited lockstep_timeout_s
+                        if consecutive_late >= cfg.timeout_cycles or timed_out:
                             rep.ended = "timeout"
                             break
                         correction = None  # hold the correction in force
+                        resend = (ipoc, datagram) if cfg.resend_ipoc and not cfg.lockstep else None
                     else:
                         msg, t_reply = reply
                         rep.timely += 1
                         consecutive_late = 0
+                        resend = None
                         rep.round_trip_ms.append((t_reply - t_sent) * 1000.0)
                         correction = msg.correction
                         if msg.stop:
@@ -326,6 +376,11 @@ class RsiEmulator:
                     rep.window_violations += clamps.window
                     rep.joint_limit_violations += clamps.joint_limit
                     rep.speed_violations += clamps.speed
+                    rep.accel_violations += clamps.accel
+                    if k < cfg.history_cycles:
+                        self._violations[k] = (
+                            clamps.window + 2 * clamps.joint_limit + 4 * clamps.speed
+                        ) + 8 * clamps.accel
                     if clamps.any and cfg.stop_on_violation:
                         rep.ended = "limit"
                         break
@@ -336,6 +391,23 @@ class RsiEmulator:
                     rep.ended = "shutdown"
             sock.close()
         return self.snapshot()
+
+    def _rob(self, ipoc: int, q_act: np.ndarray, q_sp: np.ndarray, delay: int) -> bytes:
+        """The <Rob> datagram of a cycle, in this controller variant's dialect."""
+        cfg = self.config
+        p, R = flange_pose(q_act)
+        p_sp, R_sp = flange_pose(q_sp)
+        return build_rob(
+            RobMessage(
+                ipoc=ipoc,
+                q_actual=q_act,
+                q_setpoint=q_sp if cfg.send_aspos else None,
+                delay=delay,
+                X_actual=CartesianPose(p=p, abc=kuka_abc(R)),
+                X_setpoint=CartesianPose(p=p_sp, abc=kuka_abc(R_sp)),
+                type_attribute=cfg.type_attribute,
+            )
+        )
 
     def _send_with_fault(
         self,
@@ -397,7 +469,7 @@ class RsiEmulator:
                 rep.late_replies += 1
                 return None
             if drop:
-                continue
+                return None  # received and discarded: as if it had never come
             return msg, t_rx
 
 

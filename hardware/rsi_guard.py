@@ -9,16 +9,27 @@ cycle by cycle without a network. Its rules, in order:
    command clamped to the joint position limits and to the correction window around the set point
    at RSI start (``q_start +- correction_window_rad``).
 2. ``tracking``: a usable command is passed through with the per-cycle step the joint speed limits
-   allow (``v_max * speed_override * cycle_s``). A planned trajectory within the limits is
-   reproduced exactly. A command that jumps (a velocity change far beyond the acceleration
-   limits in one cycle) hands over to ``resuming`` instead.
+   allow (``v_max * speed_override * dt``). A planned trajectory within the limits is
+   reproduced exactly. A command that jumps (a velocity change beyond the acceleration limit,
+   times ``jump_factor``, in one cycle) hands over to ``resuming`` instead.
 3. ``ramping``: without a usable command (stale, fenced, e-stop, shutdown) the arm decelerates to
    rest along its current direction of motion, all joints stopping together, with each joint's
-   deceleration at most ``a_max * speed_override``. Never an instant hold, never a jump.
+   deceleration at most ``a_max * speed_override``; a joint that would reach a limit of the
+   window before the others stop brakes on its own curve instead, to stop at the limit at the
+   latest. Never an instant hold, never a jump.
 4. ``resuming``: when usable commands return after a ramp (or at RSI start), the output approaches
    the target with an acceleration-limited tracker (feed-forward of the target velocity plus a
    braking curve) and switches to ``tracking`` once it has landed on the target with a
    velocity the next pass-through step can follow within the acceleration limit.
+
+5. :meth:`MotionGuard.resync` after the controller missed a reply: the output restarts, at rest,
+   from the position the controller holds (by the driver's own record of the corrections it
+   applied, never from a datagram's ASPos) and resumes from there. Nothing is ever moved to in
+   one step: every output differs from the one before within the speed and acceleration limits.
+
+``dt`` is the cycle the step is for: by default ``cycle_s``; the driver passes the controller's
+measured cycle (never more than ``cycle_s``), so a controller that cycles faster than configured
+does not get steps meant for a longer cycle.
 
 State (``q_out``, ``v_out``, mode) lives in this object; the driver owns one per RSI session.
 """
@@ -42,13 +53,14 @@ HOLDING = "holding"
 class GuardConfig:
     """Limits the driver applies on the PC side, on top of the controller's own."""
 
-    cycle_s: float = 0.004  #: controller interpolation cycle (s)
+    cycle_s: float = 0.004  #: controller interpolation cycle (s): 0.004 (IPO_FAST) or 0.012 (IPO)
     speed_override: float = 1.0  #: scales speed and acceleration limits, (0, 1]; low for first runs
     correction_window_rad: float = float(np.deg2rad(90.0))  #: +- window around the start pose (rad)
     stale_command_s: float = 0.02  #: a command older than this is stale (s)
-    #: while tracking, a velocity change above jump_factor * a_max * cycle_s in one cycle (a jump
-    #: in the command, not a feasible plan with timing jitter) hands over to the resume tracker
-    jump_factor: float = 10.0
+    #: while tracking, a velocity change above jump_factor * a_max * dt in one cycle hands over
+    #: to the acceleration-limited resume tracker; 1 keeps every output within a_max (a value
+    #: above 1 lets timing jitter through, which the controller then sees as acceleration steps)
+    jump_factor: float = 1.0
     fence: WorkspaceFence | None = field(default_factory=WorkspaceFence)  #: None disables it
     limits: JointLimits = field(default_factory=lambda: KR6_LIMITS)
 
@@ -59,6 +71,8 @@ class GuardConfig:
             raise ValueError("correction_window_rad must be in (0, pi]")
         if self.cycle_s <= 0.0 or self.stale_command_s <= 0.0:
             raise ValueError("cycle_s and stale_command_s must be positive")
+        if self.jump_factor < 1.0:
+            raise ValueError("jump_factor must be >= 1")
 
 
 @dataclass
@@ -72,7 +86,7 @@ class GuardCounters:
     ramp_cycles: int = 0  #: cycles spent ramping down
     ramp_limit_stops: int = 0  #: ramp cut short by a joint limit (a velocity discontinuity)
     jumps_smoothed: int = 0  #: command jumps handed to the acceleration-limited tracker
-    resyncs: int = 0  #: restarts from the controller's set point after late cycles
+    resyncs: int = 0  #: restarts from the held position after the controller missed a reply
 
 
 class MotionGuard:
@@ -85,13 +99,18 @@ class MotionGuard:
         w = config.correction_window_rad
         self.q_lo = np.maximum(lim.q_min, self.q_start - w)
         self.q_hi = np.minimum(lim.q_max, self.q_start + w)
-        self.step_max = lim.v_max * config.speed_override * config.cycle_s
+        self.v_max = lim.v_max * config.speed_override
+        self.step_max = self.v_max * config.cycle_s  #: the step limit of a ``cycle_s`` cycle
         self.a_max = lim.a_max * config.speed_override
         self.q_out = self.q_start.copy()
         self.v_out = np.zeros(6)
         self.mode = RESUMING
         self.counters = GuardCounters()
         self._last_target: np.ndarray | None = None
+        #: a target the fence admitted and its margin (m): targets closer than the margin allows
+        #: need no forward kinematics (see WorkspaceFence.margin)
+        self._fenced: tuple[np.ndarray, float] | None = None
+        self._reach = config.fence.reach_m() if config.fence is not None else 0.0
 
     def __deepcopy__(self, memo) -> MotionGuard:
         """A copy that shares the (never modified) config and limits and copies the state: a
@@ -107,15 +126,19 @@ class MotionGuard:
         """Absolute RSI correction for the current output: q_out - q_start (rad)."""
         return self.q_out - self.q_start
 
-    def resync(self, q_setpoint: np.ndarray) -> None:
-        """Restart shaping from the controller's set point ``q_setpoint`` (rad).
+    def resync(self, q_held: np.ndarray) -> None:
+        """Restart shaping, at rest, from ``q_held`` (rad): where the controller holds the axes.
 
-        Used when the controller reports late cycles (Delay > 0): it held its last correction
-        while this guard moved on, so the next step must be measured from where the controller
-        really is, from rest, or it would exceed the speed limit. The guard resumes with its
-        acceleration-limited tracker.
+        Used when the controller missed a reply (its Delay counter rose, or IPOCs are missing):
+        it held the last correction it applied while this guard moved on, so the next step must
+        be measured from there, from rest, or the controller would see a speed or acceleration
+        step. ``q_held`` is the start pose plus that correction, from the driver's own record of
+        what it sent (a datagram's ASPos is not trusted: some configurations report the set point
+        without the correction, and a forged one could say anything); it is one this guard has
+        output before, inside the limits. The guard resumes with its acceleration-limited
+        tracker; nothing jumps.
         """
-        self.q_out = np.clip(np.asarray(q_setpoint, dtype=float), self.q_lo, self.q_hi)
+        self.q_out = np.clip(np.asarray(q_held, dtype=float), self.q_lo, self.q_hi)
         self.v_out = np.zeros(6)
         self.counters.resyncs += 1
         if self.mode == TRACKING:
@@ -123,47 +146,62 @@ class MotionGuard:
 
     def target_for(self, command: np.ndarray) -> np.ndarray | None:
         """Clamped target for ``command`` (rad), or None when the command is unusable."""
+        # ndarray methods and ufuncs rather than np.all / np.clip: this runs every 4 ms cycle
         command = np.asarray(command, dtype=float)
-        if command.shape != (6,) or not np.all(np.isfinite(command)):
+        if command.shape != (6,) or not np.isfinite(command).all():
             self.counters.non_finite_rejected += 1
             return None
-        target = np.clip(command, self.q_lo, self.q_hi)
-        if np.any(target != command):
+        target = np.minimum(np.maximum(command, self.q_lo), self.q_hi)
+        if (target != command).any():
             self.counters.position_clamped += 1
         fence = self.config.fence
-        if fence is not None and not fence.contains(target):
-            self.counters.fence_rejected += 1
-            return None
+        if fence is not None:
+            known = self._fenced
+            if known is None or self._reach * np.abs(target - known[0]).sum() >= known[1]:
+                margin = fence.margin(target)
+                if margin < 0.0:
+                    self.counters.fence_rejected += 1
+                    return None
+                self._fenced = (target, margin)
         return target
 
-    def step(self, command: np.ndarray | None, usable: bool = True) -> np.ndarray:
+    def step(
+        self, command: np.ndarray | None, usable: bool = True, dt: float | None = None
+    ) -> np.ndarray:
         """Advance one cycle and return the joint position to send (rad).
 
         ``command`` is the latest commanded joint position (rad) or None; ``usable`` is False when
-        it is stale or an e-stop / shutdown asks for a stop.
+        it is stale or an e-stop / shutdown asks for a stop. ``dt`` is the cycle (s), by default
+        ``cycle_s``; the speed and acceleration limits apply to it.
         """
         target = self.target_for(command) if (usable and command is not None) else None
-        dt = self.config.cycle_s
+        dt = self.config.cycle_s if dt is None else float(dt)
+        if not dt > 0.0:
+            raise ValueError(f"dt must be positive, got {dt}")
         if target is None:
             self._last_target = None
             q_new, v_new = self._ramp(dt)
         elif self.mode == TRACKING and self._feasible(target, dt):
-            step = np.clip(target - self.q_out, -self.step_max, self.step_max)
-            if np.any(step != target - self.q_out):
+            step_max = self.v_max * dt
+            wanted = target - self.q_out
+            step = np.minimum(np.maximum(wanted, -step_max), step_max)
+            if (step != wanted).any():
                 self.counters.speed_clamped += 1
             q_new = self.q_out + step
             v_new = step / dt
             self._last_target = target
         else:
             q_new, v_new = self._resume(target, dt)
-        self.q_out = np.clip(q_new, self.q_lo, self.q_hi)
+        self.q_out = np.minimum(np.maximum(q_new, self.q_lo), self.q_hi)
         self.v_out = v_new
         return self.q_out.copy()
 
     def _feasible(self, target: np.ndarray, dt: float) -> bool:
-        """True when passing ``target`` through keeps the velocity change plausible."""
+        """True when passing ``target`` through keeps the velocity change within the
+        acceleration limit (times ``jump_factor``; float rounding of a plan exactly at the limit
+        is let through)."""
         dv = (target - self.q_out) / dt - self.v_out
-        if np.all(np.abs(dv) <= self.config.jump_factor * self.a_max * dt):
+        if (np.abs(dv) <= self.config.jump_factor * self.a_max * dt * (1.0 + 1e-9) + 1e-12).all():
             return True
         self.counters.jumps_smoothed += 1
         self.mode = RESUMING
@@ -179,6 +217,14 @@ class MotionGuard:
         else:
             self.counters.ramp_cycles += 1
             v_new = self.v_out * (1.0 - dt / t_stop)
+            # A joint heading for a limit brakes harder when the common ramp (paced by the
+            # slowest joint) would carry it past: on its own braking curve to the limit, at most
+            # a_max. Stopping at a limit with speed left is a velocity step.
+            a_dt = self.a_max * dt
+            ahead = np.where(v_new > 0.0, self.q_hi - self.q_out, self.q_out - self.q_lo)
+            cap = a_dt * np.floor(np.sqrt(0.25 + 2.0 * np.maximum(ahead, 0.0) / (a_dt * dt)) - 0.5)
+            speed = np.maximum(np.minimum(np.abs(v_new), cap), np.abs(self.v_out) - a_dt)
+            v_new = np.sign(v_new) * np.maximum(speed, 0.0)
         q_new = self.q_out + v_new * dt
         outside = (q_new < self.q_lo) | (q_new > self.q_hi)
         if np.any(outside):
@@ -198,7 +244,7 @@ class MotionGuard:
             self.mode = RESUMING
         v_target = np.zeros(6) if self._last_target is None else (target - self._last_target) / dt
         self._last_target = target
-        v_limit = self.step_max / dt
+        v_limit = self.v_max
         a_dt = self.a_max * dt
         e_rel = target - self.q_out - v_target * dt
         # n steps of a_dt less each cycle cover n (n + 1) / 2 * a_dt * dt: the whole-step braking

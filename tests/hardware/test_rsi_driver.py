@@ -1,16 +1,16 @@
 """The RSI driver against the emulator on loopback: corrections, clamps, faults, clean stop.
 
-Tests of what the arm does run driver and emulator in lock-step (``_feed`` hands over one command
-per cycle and waits for that cycle), so they do not depend on thread scheduling; the e-stop and
-lost-controller tests are about wall-clock behaviour and run in real time.
+Every test runs driver and emulator in lock-step (``_feed`` hands over one command per cycle and
+waits for that cycle) or orders its datagrams itself (a hand-driven controller), so none depends
+on thread scheduling; the lost-controller test waits only for lower bounds on a silence.
 """
 
 from __future__ import annotations
 
-import socket
 import time
 
 import numpy as np
+from rsi_fixtures import FOREVER, HandController, lockstep_driver, rob
 
 from ttdrake.hardware.kr6_limits import KR6_LIMITS
 from ttdrake.hardware.rsi_driver import DriverState, RsiDriver, RsiDriverConfig
@@ -104,33 +104,33 @@ def test_out_of_limit_and_nan_commands_never_reach_the_controller() -> None:
 
 
 def test_bad_datagrams_get_no_reply_and_are_counted() -> None:
-    driver = RsiDriver(RsiDriverConfig(host="127.0.0.1", port=0)).start()
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.settimeout(0.2)
-    for data in (b"<Rob Type='KUKA'><AIPos", b"<Rob>" + b"x" * 2000 + b"</Rob>", b"\xff\xfe"):
-        sock.sendto(data, driver.address)
-        try:
-            sock.recvfrom(2048)
-            raise AssertionError("the driver answered a bad datagram")
-        except TimeoutError:
-            pass
-    driver.close()
+    driver = lockstep_driver()
+    ctl = HandController(driver.address)
+    driver.set_command(RSI_START_Q, FOREVER)
+    try:
+        for data in (b"<Rob Type='KUKA'><AIPos", b"<Rob>" + b"x" * 2000 + b"</Rob>", b"\xff\xfe"):
+            ctl.send(data)
+        assert ctl.exchange(rob(1000)).ipoc == 1000  # the first reply is the good one's
+        assert ctl.pending() == []
+    finally:
+        driver.close(0.2)
     assert driver.stats().rejected == {"malformed": 1, "oversized": 1, "encoding": 1}
 
 
 def test_estop_ramps_to_rest_then_ends_rsi() -> None:
-    driver, emulator = _pair()
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < 0.6:  # move A4 at about 1.5 rad/s
-        t = time.monotonic() - t0
-        driver.set_command(RSI_START_Q + np.array([0, 0, 0, 1.5 * t, 0, 0]))
-        time.sleep(0.004)
-    driver.emergency_stop()
-    assert emulator.wait(3.0)
+    driver, emulator = _pair(lockstep=True)
+    _feed_motion(driver, lambda t: RSI_START_Q + np.array([0, 0, 0, 1.5 * t, 0, 0]), 150)
+    driver.emergency_stop()  # from here on the driver answers at once: the ramp, then Stop
+    assert emulator.wait(10.0)
     report = emulator.snapshot()
     assert report.ended == "stop" and report.limit_violations == 0
+    assert report.accel_violations == 0
     v = np.diff(report.q_setpoint[:, 3]) / 0.004
     assert np.max(np.abs(v)) > 1.0  # it was moving
+    # The ramp decelerates at a_max at most; the set points carry the XML's 1e-4 deg rounding
+    # (the emulator's acceleration check above allows for it the same way).
+    xml_dv = np.deg2rad(4e-4) / 0.004
+    assert np.all(np.abs(np.diff(v[149:])) <= KR6_LIMITS.a_max[3] * 0.004 + xml_dv)
     # Its last step before Stop is the last of the ramp: below one cycle's deceleration.
     assert abs(v[-1]) <= KR6_LIMITS.a_max[3] * 0.004 * 1.001
     assert driver.state().mode in ("holding", "idle")
@@ -140,16 +140,32 @@ def test_estop_ramps_to_rest_then_ends_rsi() -> None:
 def test_lost_controller_is_reported_and_a_restart_is_a_new_session() -> None:
     events: list[str] = []
     driver = RsiDriver(
-        RsiDriverConfig(host="127.0.0.1", port=0, session_gap_s=0.3),
+        RsiDriverConfig(host="127.0.0.1", port=0, lockstep=True, lockstep_timeout_s=0.3),
         on_event=lambda kind, msg: events.append(kind),
     ).start()
-    config = EmulatorConfig(driver_port=driver.address[1], max_cycles=100)
-    RsiEmulator(config).run()
-    time.sleep(0.5)
+    config = EmulatorConfig(driver_port=driver.address[1], lockstep=True, max_cycles=100)
+    emulator = RsiEmulator(config).start()
+    _feed(driver, RSI_START_Q, 100)
+    assert emulator.wait(10.0) and emulator.snapshot().ended == "shutdown"
+    t_end = time.monotonic() + 10.0  # an upper bound: the silence is 0.4 s (100 cycles)
+    while "lost" not in events and time.monotonic() < t_end:
+        time.sleep(0.01)
     assert "lost" in events and not driver.state().connected
     start2 = (RSI_START_Q + np.deg2rad([10, 0, 0, 0, 0, 0])).tolist()
-    config2 = EmulatorConfig(driver_port=driver.address[1], max_cycles=100, q_start=start2)
-    RsiEmulator(config2).run()
+    config2 = EmulatorConfig(
+        driver_port=driver.address[1], lockstep=True, max_cycles=100, q_start=start2
+    )
+    emulator2 = RsiEmulator(config2).start()
+    _feed(driver, np.array(start2), 100)
+    assert emulator2.wait(10.0)
     np.testing.assert_allclose(driver.state().q_start, start2, atol=1e-6)
-    assert driver.stats().sessions == 2
-    driver.close()
+    assert driver.stats().sessions == 2 and driver.stats().lost_events == 1
+    driver.close(0.2)
+
+
+def _feed_motion(driver: RsiDriver, motion, cycles: int) -> DriverState:
+    """Lock-step: command ``motion(t)`` in cycles 0 .. cycles - 1."""
+    for k in range(cycles):
+        driver.set_command(motion(k * CYCLE), k * CYCLE)
+        state = driver.wait_for_time(k * CYCLE)
+    return state

@@ -1,5 +1,7 @@
-"""The controller emulator's rules: consecutive-late timeout, Delay, clamps, Stop, lock-step; and
-the pure controller model it runs each cycle (:mod:`ttdrake.hardware.rsi_controller_model`)."""
+"""The controller emulator's rules: consecutive-late timeout, Delay, clamps, acceleration steps,
+Stop, lock-step, the controller variants; and the pure controller model it runs each cycle
+(:mod:`ttdrake.hardware.rsi_controller_model`). Every run is lock-step: which cycles are late is
+set by the fault schedule (``drop_sen`` and the other withheld faults), not by scheduling."""
 
 from __future__ import annotations
 
@@ -11,13 +13,20 @@ import pytest
 
 from ttdrake.hardware.kr6_limits import KR6_LIMITS
 from ttdrake.hardware.rsi_controller_model import (
+    ACCEL_TOLERANCE_RAD,
     CLAMP_TOLERANCE_RAD,
     AxisState,
     controller_cycle,
     initial_axis_state,
 )
 from ttdrake.hardware.rsi_emulator import RSI_START_Q, EmulatorConfig, RsiEmulator
-from ttdrake.hardware.rsi_messages import SenMessage, build_sen, parse_rob, parse_sen
+from ttdrake.hardware.rsi_messages import (
+    RsiMessageError,
+    SenMessage,
+    build_sen,
+    parse_rob,
+    parse_sen,
+)
 
 CYCLE = 0.004
 WINDOW = float(np.deg2rad(90.0))
@@ -27,7 +36,7 @@ TOL = CLAMP_TOLERANCE_RAD
 
 class Responder(threading.Thread):
     """A scripted PC side: answers <Rob> datagrams with ``policy(count, rob)``'s correction,
-    or not at all when the policy returns None."""
+    or not at all when the policy returns None; a datagram it cannot parse is not answered."""
 
     def __init__(self, policy) -> None:
         super().__init__(daemon=True)
@@ -36,6 +45,7 @@ class Responder(threading.Thread):
         self.sock.settimeout(0.05)
         self.policy = policy
         self.delays: list[int] = []
+        self.datagrams: list[bytes] = []  #: every datagram received, as received
         self.sent: list[np.ndarray] = []  #: corrections sent, as the controller parses them
         self.done = threading.Event()
 
@@ -50,7 +60,11 @@ class Responder(threading.Thread):
                 data, addr = self.sock.recvfrom(2048)
             except TimeoutError:
                 continue
-            rob = parse_rob(data)
+            self.datagrams.append(data)
+            try:
+                rob = parse_rob(data)
+            except RsiMessageError:
+                continue
             self.delays.append(rob.delay)
             reply = self.policy(count, rob)
             count += 1
@@ -73,27 +87,86 @@ def _run(policy, cycles: int, **kw) -> tuple:
     return report, responder
 
 
+def _answer_zero(i: int, rob) -> tuple:
+    return (np.zeros(6), None)
+
+
 def test_isolated_late_replies_are_survived() -> None:
-    report, responder = _run(lambda i, rob: None if i % 10 == 5 else (np.zeros(6), None), 300)
-    assert report.ended == "shutdown"
-    assert report.cycles == 300
-    assert report.late >= 30  # every skipped reply is a late cycle
-    assert report.max_consecutive_late < 100
+    drops = {k: "drop_sen" for k in range(5, 300, 10)}
+    report, responder = _run(_answer_zero, 300, lockstep=True, faults=drops)
+    assert report.ended == "shutdown" and report.cycles == 300
+    assert report.late == 30 and report.timely == 270 and report.max_consecutive_late == 1
     # Delay counts consecutive late cycles and falls back once replies are timely again.
-    assert 1 in responder.delays and responder.delays[-1] == 0
+    expected = [1 if k - 1 in drops else 0 for k in range(300)]
+    assert responder.delays == expected
 
 
 def test_a_run_of_late_replies_ends_rsi_at_the_timeout() -> None:
-    report, responder = _run(lambda i, rob: (np.zeros(6), None) if i < 50 else None, 1000)
-    assert report.ended == "timeout"
-    assert report.max_consecutive_late == 100
-    assert report.cycles <= 50 + 100 + 5  # ended right after the hundredth late cycle
+    drops = {k: "drop_sen" for k in range(50, 1000)}
+    report, responder = _run(_answer_zero, 1000, lockstep=True, faults=drops)
+    assert report.ended == "timeout" and report.cycles == 150  # the hundredth late cycle
+    assert report.max_consecutive_late == 100 and report.late == 100
     assert max(responder.delays) == 99  # the last datagram before the end reported 99
 
 
 def test_timeout_is_configurable() -> None:
-    report, _ = _run(lambda i, rob: None, 1000, timeout_cycles=10)
+    drops = dict.fromkeys(range(1000), "drop_sen")
+    report, _ = _run(_answer_zero, 1000, lockstep=True, timeout_cycles=10, faults=drops)
     assert report.ended == "timeout" and report.cycles == 10
+
+
+@pytest.mark.parametrize(
+    ("rule", "expected"),
+    [
+        ("consecutive", [0] * 6 + [1, 2] + [0] * 13 + [1] + [0] * 8),
+        ("cumulative", [0] * 6 + [1] + [2] * 14 + [3] * 9),
+    ],
+)
+def test_delay_follows_the_controllers_rule(rule: str, expected: list[int]) -> None:
+    """Replies 5, 6 and 20 lost: consecutive late cycles (falling back on a timely reply) or
+    all late cycles so far (never falling back), as controllers differ."""
+    drops = dict.fromkeys((5, 6, 20), "drop_sen")
+    report, responder = _run(_answer_zero, 30, lockstep=True, faults=drops, delay_rule=rule)
+    assert report.ended == "shutdown" and report.late == 3
+    assert responder.delays == expected
+
+
+def test_the_variants_write_their_own_dialect() -> None:
+    """TYPE spelling, no ASPos, IPOC counting cycles, a 12 ms cycle counting ms."""
+    _, responder = _run(
+        _answer_zero, 3, lockstep=True, type_attribute="TYPE", send_aspos=False, ipoc_increment=1
+    )
+    assert all(
+        d.startswith(b'<Rob TYPE="KUKA">') and b"<ASPos" not in d for d in responder.datagrams
+    )
+    assert [parse_rob(d).ipoc for d in responder.datagrams] == [1000, 1001, 1002]
+    _, responder = _run(_answer_zero, 3, lockstep=True, cycle_s=0.012)
+    assert [parse_rob(d).ipoc for d in responder.datagrams] == [1000, 1012, 1024]
+    assert parse_rob(responder.datagrams[0]).q_setpoint is not None
+
+
+def test_a_resending_controller_asks_again_with_the_same_ipoc() -> None:
+    report, responder = _run(
+        _answer_zero, 20, lockstep=True, resend_ipoc=True, faults={10: "drop_sen"}
+    )
+    ipocs = [parse_rob(d).ipoc for d in responder.datagrams]
+    assert ipocs == [1000 + 4 * k for k in range(11)] + [1040] + [
+        1000 + 4 * k for k in range(11, 20)
+    ]
+    assert responder.datagrams[10] == responder.datagrams[11]  # the same bytes again
+    assert report.resent == 1 and report.late == 0 and report.timely == 20
+
+
+def test_withheld_datagrams_are_late_at_once_in_lockstep() -> None:
+    """Dropped, truncated, NaN-bearing and oversized datagrams: no reply can come, so in
+    lock-step each is a late cycle at once (a wrong reply would show up as a stale one)."""
+    faults = {5: "drop_rob", 10: "malformed", 15: "nan_field", 20: "oversized"}
+    report, responder = _run(_answer_zero, 30, lockstep=True, faults=faults)
+    assert report.ended == "shutdown" and report.cycles == 30
+    assert report.late == 4 and report.stale_replies == 0
+    assert not report.timely_mask[list(faults)].any()
+    assert len(responder.datagrams) == 29  # all but the dropped one arrived
+    assert report.faults_injected == {kind: 1 for kind in faults.values()}
 
 
 def test_corrections_are_absolute_and_clamped_to_the_window() -> None:
@@ -159,10 +232,21 @@ def test_lockstep_ends_by_timeout_when_a_reply_never_comes() -> None:
     assert report.timely == 20 and set(responder.delays) == {0}
 
 
-def test_lockstep_refuses_faults_that_withhold_a_reply() -> None:
-    with pytest.raises(ValueError, match="lock-step"):
-        EmulatorConfig(lockstep=True, faults={10: "drop_sen"})
-    EmulatorConfig(lockstep=True, faults={10: "duplicate", 20: "reorder"})  # harmless ones
+def test_acceleration_steps_are_counted_but_not_a_held_cycle() -> None:
+    """A1 starts moving at 2e-4 rad per cycle (within a_max * cycle**2 = 3.5e-4 rad from rest);
+    reply 20 is lost, so the set point stands still for a cycle (not counted: the controller's
+    own doing), and reply 21 then asks for two steps at once, 4e-4 rad after a standstill:
+    one acceleration step, counted at cycle 21."""
+    step = 2e-4
+    assert step < KR6_LIMITS.a_max[0] * CYCLE**2 < 2 * step
+
+    def policy(i: int, rob):
+        return (np.array([step * max(i - 9, 0), 0, 0, 0, 0, 0]), None)
+
+    report, _ = _run(policy, 40, lockstep=True, faults={20: "drop_sen"})
+    assert report.ended == "shutdown" and report.late == 1
+    assert report.accel_violations == 1 and report.limit_violations == 0
+    assert np.flatnonzero(report.violation_mask) == [21] and report.violation_mask[21] == 8
 
 
 # ------------------------------------------------------------------- the controller model
@@ -250,6 +334,27 @@ def test_model_none_holds_the_correction_in_force() -> None:
     assert speed == [True, True, False, False]
     # The axes (history[0]) have caught up with the set point, to float rounding.
     np.testing.assert_allclose(state.history[0], state.history[1], rtol=0, atol=1e-15)
+
+
+def test_model_acceleration_flag_fires_exactly_beyond_a_max() -> None:
+    a_step = KR6_LIMITS.a_max[0] * CYCLE**2
+    for excess, fires in ((0.5 * ACCEL_TOLERANCE_RAD, False), (1.5 * ACCEL_TOLERANCE_RAD, True)):
+        state = initial_axis_state(RSI_START_Q, 1)  # at rest
+        _, flags = controller_cycle(
+            state,
+            np.array([a_step + excess, 0, 0, 0, 0, 0]),
+            RSI_START_Q,
+            WINDOW,
+            KR6_LIMITS,
+            CYCLE,
+        )
+        assert flags.accel == fires and not flags.any  # no clamp: it is passed on
+    held = initial_axis_state(RSI_START_Q, 1)
+    moving, _ = controller_cycle(held, np.full(6, 1e-4), RSI_START_Q, WINDOW, KR6_LIMITS, CYCLE)
+    np.testing.assert_allclose(moving.step, 1e-4)
+    stopped, flags = controller_cycle(moving, None, RSI_START_Q, WINDOW, KR6_LIMITS, CYCLE)
+    assert not flags.accel  # a held cycle is never an acceleration step of the PC's
+    np.testing.assert_array_equal(stopped.step, 0.0)
 
 
 def test_model_state_is_immutable_and_checked() -> None:

@@ -188,3 +188,49 @@ def test_default_fence_admits_every_command_of_planned_strokes() -> None:
                 assert k % 25 or fence.contains(q)  # the guard's own test on some of them
                 closest = min(closest, margin)
     assert strokes >= 14 and 0.0 < closest < 0.5
+
+
+@pytest.mark.parametrize("cut", [70, 90, 110])
+def test_a_ramp_towards_a_limit_stops_at_it_within_the_acceleration_limit(cut: int) -> None:
+    """A1 races for the edge of its window (a clamped command) while A2, whose acceleration
+    limit is three times lower, sets the pace of the common ramp. The command is withdrawn
+    ``cut`` cycles in: A1 brakes on its own curve and stops at the edge at the latest (the common
+    ramp carried it past the edge, where it stopped dead: up to 20 x a_max)."""
+    guard = MotionGuard(GuardConfig(fence=None), HOME_Q)
+    target = HOME_Q + np.array([3.0, 0.6, 0, 0, 0, 0])  # A1 clamped to HOME_Q + 90 deg
+    out = _run(guard, [target] * cut + [None] * 400)
+    v, a = _derivatives(np.vstack([HOME_Q, out]))
+    assert np.max(np.abs(v[cut - 1, :2])) > 1.0  # both were moving when the command went
+    assert np.all(np.abs(a) <= A * 1.000001 + 1e-6)
+    assert guard.counters.ramp_limit_stops == 0 and guard.mode == HOLDING
+    assert np.all(out[:, 0] <= HOME_Q[0] + np.deg2rad(90.0) + 1e-12)
+
+
+def test_the_fence_shortcut_decides_exactly_as_the_fence() -> None:
+    """The guard skips the forward kinematics for a target closer to an admitted one than the
+    fence margin allows (every point moves at most reach_m * sum(|dq|)): on a seeded random walk
+    in and out of a tight box its decisions are those of ``fence.contains``, and the bound holds
+    on random pairs of configurations."""
+    from ttdrake.hardware.kr6_limits import forward_kinematics
+
+    fence = WorkspaceFence(p_min=(-1.2, -1.2, 0.6), p_max=(1.2, 1.2, 1.6))
+    rng = np.random.default_rng(2)
+    reach = fence.reach_m()
+    for _ in range(200):
+        q0, q1 = rng.uniform(KR6_LIMITS.q_min, KR6_LIMITS.q_max, (2, 6))
+        moved = max(
+            np.linalg.norm(a - b)
+            for a, b in zip(
+                forward_kinematics(q0).values(), forward_kinematics(q1).values(), strict=True
+            )
+        )
+        assert moved <= reach * np.sum(np.abs(q1 - q0)) + 1e-12
+    guard = MotionGuard(GuardConfig(fence=fence), HOME_Q)
+    q = HOME_Q.copy()
+    decisions = []
+    for _ in range(3000):
+        q = np.clip(q + rng.normal(0.0, 0.01, 6), guard.q_lo, guard.q_hi)
+        accepted = guard.target_for(q) is not None
+        assert accepted == fence.contains(q)
+        decisions.append(accepted)
+    assert 0.2 < np.mean(decisions) < 0.95  # the walk did cross the fence, both ways

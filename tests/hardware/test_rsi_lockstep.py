@@ -71,7 +71,8 @@ def _predict(run: StrokeRun, command_delay_s: float, lag_cycles: int) -> tuple:
         if k == n - 1:
             break
         j = max(int(round((k * CYCLE - command_delay_s) / CYCLE)), 0)
-        guard.step(run.commands[j][1])
+        if k > 0:  # the first reply of a connection commands its origin (AK = 0)
+            guard.step(run.commands[j][1])
         sen = build_sen(SenMessage(ipoc=1000 + 4 * k, correction=guard.correction))
         axes, clamps = controller_cycle(
             axes, parse_sen(sen).correction, RSI_START_Q, WINDOW, KR6_LIMITS, CYCLE
@@ -184,7 +185,7 @@ def test_lockstep_driver_answers_a_cycle_only_once_its_command_exists() -> None:
         # The same guard fed the exact samples sends bit for bit the same (no interpolation
         # between the samples at 0 and 4 ms + noise: the evaluation time 4 ms is the second).
         guard = MotionGuard(GuardConfig(), s2.q_start)
-        for q in (q0, q0, q1):
+        for q in (q0, q1):  # the first reply commanded the origin (AK = 0), no step
             guard.step(q)
         assert guard.mode == TRACKING
         np.testing.assert_array_equal(s2.q_sent, guard.q_out)

@@ -2,6 +2,14 @@
 
     ttdrake rsi-emulator                         # sends to 127.0.0.1:49152 until Ctrl-C
     ttdrake rsi-emulator --duration 10 --driver-port 49152 --timeout-cycles 100
+    ttdrake rsi-emulator --cycle-ms 12 --ipoc-increment 1 --delay-rule cumulative
+    ttdrake rsi-emulator --type-attribute TYPE --no-aspos --resend-ipoc --lockstep
+
+The controller variants it plays (each seen on some controller, RSI configuration or public
+simulator): 4 or 12 ms cycles; IPOC growing by the cycle in ms or by 1; Delay counting consecutive
+or cumulative late cycles; the root's type attribute spelled ``Type`` or ``TYPE``; ASPos left out;
+re-sending the same IPOC after a missing reply; lock-step (the next datagram is sent when the
+reply has come, for a lock-step driver).
 
 It runs until Ctrl-C (or ``--duration``). When RSI ends (the timeout rule, a limit violation or a
 Stop from the driver) it restarts RSI after ``--restart-delay`` seconds from the pose where the
@@ -47,6 +55,30 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--window-deg", type=float, default=90.0, help="correction limit +- (deg)")
     p.add_argument("--sen-type", default="ImFree", help="expected Type of <Sen> replies")
+    p.add_argument(
+        "--ipoc-increment",
+        type=int,
+        default=None,
+        help="IPOC growth per cycle (default: the cycle in ms)",
+    )
+    p.add_argument(
+        "--delay-rule",
+        choices=("consecutive", "cumulative"),
+        default="consecutive",
+        help="what Delay counts: late cycles in a row, or all late cycles so far",
+    )
+    p.add_argument(
+        "--type-attribute", choices=("Type", "TYPE"), default="Type", help="<Rob> type spelling"
+    )
+    p.add_argument("--no-aspos", action="store_true", help="do not send ASPos")
+    p.add_argument(
+        "--resend-ipoc", action="store_true", help="re-send the same IPOC after a missing reply"
+    )
+    p.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="send the next datagram when the reply has come (for a lock-step driver)",
+    )
     p.add_argument("--quiet", action="store_true", help="no status lines")
     p.add_argument("--once", action="store_true", help="exit when RSI ends instead of restarting")
     p.add_argument(
@@ -107,6 +139,12 @@ def run(args: argparse.Namespace) -> int:
         q_start=np.deg2rad(args.start_deg).tolist(),
         correction_window_rad=float(np.deg2rad(args.window_deg)),
         sen_type=args.sen_type,
+        ipoc_increment=args.ipoc_increment,
+        delay_rule=args.delay_rule,
+        type_attribute=args.type_attribute,
+        send_aspos=not args.no_aspos,
+        resend_ipoc=args.resend_ipoc,
+        lockstep=args.lockstep,
         history_cycles=1,
     )
     t_end = None if args.duration is None else time.monotonic() + args.duration
@@ -116,7 +154,8 @@ def run(args: argparse.Namespace) -> int:
         print(
             f"RSI ended: {report.ended}; cycles {report.cycles}, late {report.late}, "
             f"max consecutive late {report.max_consecutive_late}, "
-            f"limit violations {report.limit_violations}",
+            f"limit violations {report.limit_violations}, "
+            f"acceleration steps {report.accel_violations}",
             flush=True,
         )
         status = 1 if report.ended in ("timeout", "limit") else 0
@@ -124,7 +163,8 @@ def run(args: argparse.Namespace) -> int:
             return status
         # A restarted RSI begins where the axes stopped.
         config.q_start = report.q_setpoint_last or config.q_start
-        config.ipoc_start += report.cycles * int(round(args.cycle_ms)) + 1000
+        increment = args.ipoc_increment or max(1, int(round(args.cycle_ms)))
+        config.ipoc_start += report.cycles * increment + 1000
         try:
             time.sleep(args.restart_delay)
         except KeyboardInterrupt:
