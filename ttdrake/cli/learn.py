@@ -67,10 +67,11 @@ def plot_history(hist, path: Path, title: str) -> None:
 
     err = 1000.0 * np.asarray(hist.goal_error)
     k = np.arange(1, len(err) + 1)
-    run = np.convolve(err, np.ones(10) / 10, mode="valid")
+    window = max(1, min(10, len(err)))  # a run shorter than 10 balls: its own length
+    run = np.convolve(err, np.ones(window) / window, mode="valid")
     fig, ax = plt.subplots(figsize=(7, 4))
     ax.plot(k, err, ".", alpha=0.4, label="goal error per ball")
-    ax.plot(k[9:], run, "-", label="running mean (10 balls)")
+    ax.plot(k[window - 1 :], run, "-", label=f"running mean ({window} balls)")
     ax.axhline(40.6, color="gray", ls="--", lw=1, label="paper APRG, simulation (40.6 mm)")
     ax.set_yscale("log")
     ax.set_xlabel("ball")
