@@ -30,14 +30,15 @@ def test_one_shipped_file_per_scenario_name():
 
 
 @pytest.mark.parametrize("name", SCENARIO_NAMES)
-def test_shipped_file_loads_and_builds_its_world(name):
+def test_shipped_file_loads_and_builds_its_world(name, request):
     scenario = load_scenario(scenario_file(name))
     assert scenario.world.scenario == name
     assert scenario.plant.kind == "sim"
     # the controller models the world it is in (controller.model follows world.bounce)
     assert scenario.controller.model == scenario.world.bounce
     if name == "recorded_rallies" and not default_rallies_path().is_file():
-        pytest.skip(f"no recorded rallies at {default_rallies_path()}")
+        request.getfixturevalue("rallies_path")  # skips where the data is absent, fails under CI
+        pytest.skip(f"no recorded rallies at {default_rallies_path()}")  # (data elsewhere)
     balls = make_problem(scenario.world).scenario.sample(np.random.default_rng(0), 2)
     assert len(balls) == 2
     args = scenario_to_run_args(scenario)
