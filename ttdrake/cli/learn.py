@@ -59,6 +59,23 @@ def learn_scenario(args: argparse.Namespace):
     return scenario
 
 
+COLLAPSE_WINDOW = 10  #: balls over which the return rate is watched after the warm-up
+COLLAPSE_RETURN_RATE = 0.5  #: below this the progress line warns
+
+
+def collapse_warning(hist, warmup: int) -> str:
+    """A warning for the progress line when, after the warm-up, fewer than half of the last
+    COLLAPSE_WINDOW balls were returned (a stuck run looks like this: the learning issue's
+    lock-up returned none), else "". The agent's own remedy is always on (the
+    post-optimisation's extra starts from the stored actions the critic rates best)."""
+    if len(hist) < warmup + COLLAPSE_WINDOW:
+        return ""
+    rate = hist.last(COLLAPSE_WINDOW)["return_rate"]
+    if rate >= COLLAPSE_RETURN_RATE:
+        return ""
+    return f"  <- only {100 * rate:.0f}% returned: stuck or still learning"
+
+
 def plot_history(hist, path: Path, title: str) -> None:
     import matplotlib
 
@@ -129,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
                 f"  ball {i + 1:4d}: mean goal error (last 10) "
                 f"{1000 * last['mean_goal_error']:7.1f} mm, "
                 f"returned {100 * last['return_rate']:3.0f}%"
-                f"  [{hist.seconds:5.1f} s]",
+                f"  [{hist.seconds:5.1f} s]{collapse_warning(hist, config.warmup)}",
                 flush=True,
             )
 
