@@ -88,7 +88,7 @@ def run_sequence(seed: int, renderer: SceneRenderer, maps, effects, det_cfg, tri
     t0 = rng.uniform(0.0, 1.0 / rate)
     times = np.arange(t0, traj.t_hit + 2.0 / rate, 1.0 / rate)
     sched = _distractor_schedule(rng, len(times))
-    tracker = BallTracker(params=traj.params)
+    tracker = BallTracker(params=traj.params, rate_hz=rate)
     out = {
         "tri_err_mm": [],
         "det_err_px": [],
@@ -216,7 +216,7 @@ def main(argv: list[str] | None = None) -> int:
     load_start = os.getloadavg()
     maps = {c.name: distortion_maps(c, renderer.scene.margins[c.name]) for c in rig.cameras}
     effects = ImageEffectsConfig(noise_sigma=args.noise, exposure_s=2.0e-3, drop_probability=0.05)
-    det_cfg, tri_cfg = DetectorConfig(), TriangulationConfig()
+    det_cfg, tri_cfg = DetectorConfig(), TriangulationConfig.for_rig(rig)
     seqs = []
     wall = time.time()
     for i in range(args.sequences):

@@ -11,7 +11,9 @@ Ports:
 - ``BallDetectorSystem``: in ``camera_left.rgb_image``, ``camera_right.rgb_image``
   (ImageRgba8U; a 0 x 0 image is a dropped frame), ``rois`` (from the estimator);
   out ``detections`` (tuple of two lists of ``Detection``).
-- ``TriangulatorSystem``: in ``detections``; out ``ball_points`` (list of ``BallPoint``).
+- ``TriangulatorSystem``: in ``detections``; out ``ball_points`` (list of ``BallPoint``). Its
+  pixel noise and reprojection gate come from the detector's measured error and the rig's
+  calibration RMS (``TriangulationConfig.for_rig``) unless a config is given.
 - ``BallEstimatorSystem``: in ``ball_points``, optional ``capture_time`` (vector 1: the
   mid-exposure time of the frame pair, s on the diagram clock); out ``ball_estimate``
   (``BallEstimate``), ``ball_state`` (vector [valid, t, p_TB(3), v_TB(3), w_B(3)], finite),
@@ -101,10 +103,14 @@ class BallDetectorSystem(LeafSystem):
 class TriangulatorSystem(LeafSystem):
     def __init__(self, rig: StereoRig, cfg: TriangulationConfig | None = None, meter=None) -> None:
         super().__init__()
-        self._rig, self._cfg = rig, cfg or TriangulationConfig()
+        self._rig, self._cfg = rig, cfg or TriangulationConfig.for_rig(rig)
         self._meter = meter
         self.DeclareAbstractInputPort("detections", AbstractValue.Make(([], [])))
         self.DeclareAbstractOutputPort("ball_points", lambda: AbstractValue.Make([]), self._calc)
+
+    @property
+    def config(self) -> TriangulationConfig:
+        return self._cfg
 
     def _calc(self, context, output) -> None:
         t0 = time.thread_time()
@@ -138,7 +144,7 @@ class BallEstimatorSystem(LeafSystem):
         self._rig = rig
         self._latency = float(camera_latency_s)
         self._state = self.DeclareAbstractState(
-            AbstractValue.Make(BallTracker(params, bounce, cfg))
+            AbstractValue.Make(BallTracker(params, bounce, cfg, rate_hz=rig.left.rate_hz))
         )
         self._last_capture = self.DeclareDiscreteState(np.array([-np.inf]))
         self.DeclareAbstractInputPort("ball_points", AbstractValue.Make([]))
@@ -260,6 +266,7 @@ def add_perception(
     capture_time_port: OutputPort | None = None,
     detections_port: OutputPort | None = None,
     meter=None,
+    triangulation: TriangulationConfig | None = None,
 ) -> dict[str, LeafSystem]:
     """Wire detector -> triangulator -> estimator -> hit predictor to the given image output
     ports (keyed ``camera_left.rgb_image`` / ``camera_right.rgb_image``), or, with
@@ -269,11 +276,13 @@ def add_perception(
     ``capture_time_port`` (the hardware plant's ``stereo.capture_time``, diagram clock) stamps
     each measurement with its frame's mid-exposure time; without it the estimator uses its
     update time minus ``camera_latency_s`` (s). ``meter`` (a ``CpuMeter``) records each
-    system's thread CPU time."""
+    system's thread CPU time. ``triangulation``: the triangulator's pixel noise and gates
+    (default: ``TriangulationConfig.for_rig(rig)``, the measured detector error with the rig's
+    calibration RMS)."""
     if (image_ports is None) == (detections_port is None):
         raise ValueError("add_perception needs image ports or a detections port (one of them)")
     systems: dict[str, LeafSystem] = {}
-    tri = builder.AddSystem(TriangulatorSystem(rig, meter=meter))
+    tri = builder.AddSystem(TriangulatorSystem(rig, triangulation, meter=meter))
     tri.set_name("triangulator")
     est = builder.AddSystem(
         BallEstimatorSystem(

@@ -22,6 +22,7 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from ttdrake.estimation.camera_model import default_stereo_rig
 from ttdrake.estimation.detection import Detection
 from ttdrake.estimation.ground_truth import BallTrajectory, sample_incoming
+from ttdrake.estimation.triangulation import TriangulationConfig
 from ttdrake.hardware.latency import LatencyConfig
 from ttdrake.kinematics.planner import (
     CONTROL_PERIOD,
@@ -39,6 +40,8 @@ RATE = RIG.left.rate_hz  # Hz
 #: 2 ms shutter, 7 ms readout and transfer: the frame's grab is 8 ms after mid-exposure
 CAMERA = LatencyConfig(camera_exposure_s=0.002, camera_transfer_s=0.007)
 SIGMA_PX = 0.4
+#: the triangulator configured for this camera's pixel noise (not the measured detector's)
+TRIANGULATION = TriangulationConfig(pixel_sigma=SIGMA_PX)
 TRIALS = 6
 
 
@@ -82,7 +85,7 @@ def _predict(traj: BallTrajectory, seed: int, mode: str) -> dict[str, float]:
     latency = CAMERA.camera_latency_s
     builder = DiagramBuilder()
     cam = builder.AddSystem(DelayedStereoCamera(traj, latency, seed))
-    tri = builder.AddSystem(TriangulatorSystem(RIG))
+    tri = builder.AddSystem(TriangulatorSystem(RIG, TRIANGULATION))
     est = builder.AddSystem(
         BallEstimatorSystem(
             RIG, traj.params, camera_latency_s=latency if mode == "constant" else 0.0
@@ -193,7 +196,7 @@ def test_estimator_skips_frames_without_a_new_capture_time():
     builder = DiagramBuilder()
     cam = builder.AddSystem(HeldCamera())
     clock = builder.AddSystem(_CaptureTimeOf(cam))
-    tri = builder.AddSystem(TriangulatorSystem(RIG))
+    tri = builder.AddSystem(TriangulatorSystem(RIG, TRIANGULATION))
     est = builder.AddSystem(BallEstimatorSystem(RIG, traj.params))
     builder.Connect(cam.GetOutputPort("detections"), tri.GetInputPort("detections"))
     builder.Connect(tri.GetOutputPort("ball_points"), est.GetInputPort("ball_points"))

@@ -131,7 +131,8 @@ def rig_from_calibration(
     rate_hz: float,
 ) -> StereoRig:
     """A StereoRig from the stereo calibration and the left camera's pose in T (R_TL, p_TL);
-    the right camera's pose follows from the stereo extrinsics."""
+    the right camera's pose follows from the stereo extrinsics. Its ``calibration_rms_px`` is
+    the largest of the three RMS reprojection errors (sets the triangulation's pixel noise)."""
     R_TL, p_TL = X_TL
     R_LR = calib.R_RL.T
     p_LR = -R_LR @ calib.p_RL  # right camera centre in L
@@ -157,4 +158,5 @@ def rig_from_calibration(
     return StereoRig(
         left=cam("camera_left", calib.K_left, calib.dist_left, R_TL, p_TL),
         right=cam("camera_right", calib.K_right, calib.dist_right, R_TR, p_TR),
+        calibration_rms_px=max(calib.rms_left_px, calib.rms_right_px, calib.rms_stereo_px),
     )

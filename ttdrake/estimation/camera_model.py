@@ -26,6 +26,12 @@ Calibration files are JSON or YAML (chosen by the suffix) holding one entry per 
 
 The schema is :class:`CalibrationFile`; :func:`load_calibration` reads it with the typed loader
 of ``ttdrake.config`` (a typo or a bad value names the file and the field).
+
+OpenCV's extrinsics. ``cv2.solvePnP`` / ``cv2.calibrateCamera`` / ``cv2.projectPoints`` describe a
+camera by (K, dist, rvec, tvec), where rvec / tvec map a world point (here: frame T) into the
+camera frame, x_C = R(rvec) x_T + tvec. The camera frame C above is OpenCV's, so
+R_TC = R(rvec)^T and p_TC = -R(rvec)^T tvec; :meth:`CameraModel.from_opencv` and
+:meth:`CameraModel.to_opencv` convert both ways.
 """
 
 from __future__ import annotations
@@ -34,6 +40,7 @@ import json
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -51,6 +58,15 @@ DEFAULT_DIST = (-0.08, 0.02, 0.0005, -0.0003, 0.0)
 CAMERA_NAMES = ("camera_left", "camera_right")
 
 _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 1e-9)
+
+
+class OpenCvCamera(NamedTuple):
+    """A camera in OpenCV's terms (``cv2.projectPoints(p_T, rvec, tvec, K, dist)``)."""
+
+    K: np.ndarray  # (3, 3) px, intrinsic matrix (no skew)
+    dist: np.ndarray  # (5,) OpenCV's (k1, k2, p1, p2, k3)
+    rvec: np.ndarray  # (3,) rad, Rodrigues vector of R_CT (frame T into frame C)
+    tvec: np.ndarray  # (3,) m, p_CT: the origin of T expressed in C
 
 
 @dataclass(frozen=True)
@@ -155,6 +171,56 @@ class CameraModel:
             & (uv[..., 1] <= self.height - 1 - margin)
         )
 
+    @classmethod
+    def from_opencv(
+        cls,
+        K: np.ndarray,
+        rvec: np.ndarray,
+        tvec: np.ndarray,
+        dist: np.ndarray | None = None,
+        *,
+        width: int,
+        height: int,
+        rate_hz: float = DEFAULT_RATE_HZ,
+        name: str = "camera",
+    ) -> CameraModel:
+        """The camera OpenCV describes by K (3x3 px), rvec / tvec (frame T into the camera
+        frame: x_C = R(rvec) x_T + tvec, in m) and its distortion (None: none; 4, 5 or more
+        coefficients, where those past k3 must be zero: the model has OpenCV's five).
+        The image size (px) and frame rate (Hz) are not part of OpenCV's description."""
+        K = np.asarray(K, dtype=float).reshape(3, 3)
+        if abs(K[0, 1]) > 1e-9 * abs(K[0, 0]) or not np.allclose(K[2], (0.0, 0.0, 1.0)):
+            raise ValueError(f"{name}: K must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] (no skew)")
+        d = np.zeros(5) if dist is None else np.asarray(dist, dtype=float).ravel()
+        if d.size == 4:
+            d = np.append(d, 0.0)
+        if d.size < 5 or np.any(d[5:] != 0.0):
+            raise ValueError(
+                f"{name}: distortion needs 4 or 5 coefficients (k1, k2, p1, p2[, k3]); "
+                f"the rational and thin-prism terms are not modelled, got {d.size}"
+            )
+        R_CT, _ = cv2.Rodrigues(np.asarray(rvec, dtype=float).reshape(3, 1))
+        p_CT = np.asarray(tvec, dtype=float).reshape(3)
+        return cls(
+            name=name,
+            width=int(width),
+            height=int(height),
+            fx=float(K[0, 0]),
+            fy=float(K[1, 1]),
+            cx=float(K[0, 2]),
+            cy=float(K[1, 2]),
+            dist=tuple(d[:5]),
+            R_TC=R_CT.T,
+            p_TC=-R_CT.T @ p_CT,
+            rate_hz=rate_hz,
+        )
+
+    def to_opencv(self) -> OpenCvCamera:
+        """(K, dist, rvec, tvec) for OpenCV: ``cv2.projectPoints(p_T, rvec, tvec, K, dist)``
+        gives :meth:`project`'s pixels."""
+        rvec, _ = cv2.Rodrigues(self.R_CT)
+        return OpenCvCamera(K=self.K, dist=self.dist_coeffs, rvec=rvec.ravel(), tvec=self.p_CT)
+
     def to_dict(self) -> dict:
         return {
             "width": int(self.width),
@@ -193,6 +259,9 @@ class StereoRig:
 
     left: CameraModel
     right: CameraModel
+    # px, 2-D RMS reprojection error of the calibration the rig came from (0: exact, a
+    # simulated rig; None: not recorded); sets the triangulation's pixel noise
+    calibration_rms_px: float | None = None
 
     @property
     def cameras(self) -> tuple[CameraModel, CameraModel]:
@@ -261,7 +330,7 @@ def default_stereo_rig(
                 rate_hz=rate_hz,
             ).scaled(width, height)
         )
-    return StereoRig(left=cams[0], right=cams[1])
+    return StereoRig(left=cams[0], right=cams[1], calibration_rms_px=0.0)
 
 
 @dataclass
@@ -345,10 +414,21 @@ def save_calibration(path: str | Path, rig: StereoRig, extra: dict | None = None
     path.write_text(text)
 
 
+def calibration_rms(info: CalibrationInfo | None) -> float | None:
+    """The largest RMS reprojection error (px) a calibration recorded (left, right, stereo), or
+    None where it recorded none."""
+    if info is None:
+        return None
+    values = [info.rms_left_px, info.rms_right_px, info.rms_stereo_px]
+    values = [float(v) for v in values if v is not None]
+    return max(values) if values else None
+
+
 def load_calibration(path: str | Path) -> StereoRig:
     """Read a calibration file written by :func:`save_calibration` (JSON or YAML) with the typed
     loader: an unknown key, a bad value or a missing camera is a ``ConfigError`` naming the file
-    and the field (``cameras.camera_left.fx``)."""
+    and the field (``cameras.camera_left.fx``). The rig's ``calibration_rms_px`` is the largest
+    RMS the file's ``info`` records (None without one)."""
     where = str(path)
     calib = load_typed(CalibrationFile, read_yaml(path), where=where)
     for name in calib.cameras:
@@ -362,4 +442,4 @@ def load_calibration(path: str | Path) -> StereoRig:
             cams.append(calib.cameras[name].model(name))
         except ValueError as exc:
             raise ConfigError(where, f"cameras.{name}", str(exc)) from exc
-    return StereoRig(left=cams[0], right=cams[1])
+    return StereoRig(left=cams[0], right=cams[1], calibration_rms_px=calibration_rms(calib.info))

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ttdrake.estimation import kernels as kn
+from ttdrake.estimation import detection_kernels as dk
 
 
 @dataclass(frozen=True)
@@ -84,8 +84,8 @@ def refine(
     image: np.ndarray, u: float, v: float, half: int, cfg: DetectorConfig
 ) -> Detection | None:
     """The blob nearest (u, v) within the window of half size ``half`` px, or None. The HSV
-    window comes from cv2; the mask, components and centroid from ``kernels.refine_blob``
-    (the computation of :func:`refine_reference`)."""
+    window comes from cv2; the mask, components and centroid from
+    ``detection_kernels.refine_blob`` (the computation of :func:`refine_reference`)."""
     H, W = image.shape[:2]
     u0, v0 = max(int(u) - half, 0), max(int(v) - half, 0)
     u1, v1 = min(int(u) + half + 1, W), min(int(v) + half + 1, H)
@@ -93,7 +93,7 @@ def refine(
         return None
     hsv = cv2.cvtColor(image[v0:v1, u0:u1], cv2.COLOR_RGB2HSV)
     out = np.empty(3)
-    if not kn.refine_blob(hsv, u - u0, v - v0, _thresholds(cfg), out):
+    if not dk.refine_blob(hsv, u - u0, v - v0, _thresholds(cfg), out):
         return None
     area = float(out[2])
     return Detection(

@@ -2,12 +2,21 @@
 flight model and the table bounce.
 
 State x = (p_TB, v_TB) (m, m/s). The spin w (rad/s, T) is not a state: it comes from the Magnus
-fit (``spin_fit``) and is fed to the model. Prediction integrates the model with RK4 over the
-frame interval, locating a table contact inside the step and applying the bounce model as a
-velocity and spin reset; the covariance goes through the linearised flight
-(``flight_fast.transition``) and the bounce's velocity Jacobian, plus white-acceleration process
-noise and extra velocity noise at a contact (the bounce is the least certain part of the model).
-The per-frame work runs in the compiled kernels of ``kernels`` (``predict_reference`` and
+fit (``spin_fit``) and is fed to the model, with its covariance ``w_cov`` (``set_spin``; until
+then zero spin with the prior spread ``spin_sigma``). Prediction integrates the model with RK4
+over the frame interval, locating a table contact inside the step and applying the bounce model
+as a velocity and spin reset; the covariance goes through the linearised flight
+(``flight_fast.transition``) and the bounce's velocity Jacobian, plus process noise.
+
+Process noise (:meth:`BallEKF.process_noise`). The spin's error dw is an unmodelled acceleration
+k_M (dw x v) = -k_M [v]x dw: white-acceleration noise of intensity
+accel_sigma^2 I + k_M^2 [v]x W [v]x^T with W the spin covariance. With the spin unknown
+(W = spin_sigma^2 I, 60 rad/s per axis) at 6 m/s that is 0.65 m/s^2 on each axis across the
+velocity, where the fixed 0.15 m/s^2 alone made the gate reject good measurements after a bounce.
+At a table contact the velocity gets bounce_velocity_sigma^2 I plus the spin's share G W G^T
+with G = k/(1+k) r [e_z]x^T (0.48 m/s at 60 rad/s): the rolling contact's d v_out / d w, the
+largest the impact law has (a sliding contact's is smaller).
+The per-frame work runs in the compiled kernels of ``ekf_kernels`` (``predict_reference`` and
 ``update_reference`` keep the numpy formulation; tests compare the two).
 Measurements are triangulated positions with their covariance; a Mahalanobis gate rejects
 outliers (a second orange ball, a wrong stereo match).
@@ -19,18 +28,24 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ttdrake.estimation import ekf_kernels as ek
 from ttdrake.estimation import flight_fast as ff
-from ttdrake.estimation import kernels as kn
-from ttdrake.physics.bounce import REALISTIC, BounceModel
+from ttdrake.estimation import flight_kernels as fk
+from ttdrake.estimation.spin_fit import SPIN_PRIOR_SIGMA
+from ttdrake.physics.bounce import REALISTIC, SHELL_INERTIA_FACTOR, BounceModel
 from ttdrake.physics.flight import FlightParams
+from ttdrake.physics.table import BALL_RADIUS
 
 CHI2_3_999 = 16.27  # 99.9 % quantile of chi-square with 3 degrees of freedom
 
 
 @dataclass(frozen=True)
 class EkfConfig:
-    accel_sigma: float = 0.15  # m/s^2, white-acceleration process noise (model error)
+    # m/s^2 (intensity m^2/s^3), white-acceleration noise of the model error besides the spin's
+    # (drag coefficient, air); the spin's share comes from the spin covariance (module docstring)
+    accel_sigma: float = 0.15
     bounce_velocity_sigma: float = 0.08  # m/s, velocity noise added at a table contact
+    spin_sigma: float = SPIN_PRIOR_SIGMA  # rad/s, per-axis spread of the spin before a fit
     measurement_floor: float = 0.0005  # m, added to each triangulated position's std
     gate_chi2: float = CHI2_3_999  # Mahalanobis gate on a position measurement
     init_velocity_sigma: float = 1.0  # m/s, initial velocity std
@@ -52,8 +67,9 @@ class BallEKF:
         self.x = np.zeros(6)
         self.P = np.eye(6)
         self.w = np.zeros(3)
+        self.w_cov = np.eye(3) * self.cfg.spin_sigma**2
         self.last_bounce_t: float | None = None
-        self._m = kn.model_vector(self.params, self.bounce)
+        self._m = fk.model_vector(self.params, self.bounce)
 
     def _arrays(self) -> None:
         """The kernels work in place on float64 contiguous arrays."""
@@ -69,7 +85,25 @@ class BallEKF:
         self.P[:3, :3] = cov_p
         self.P[3:, 3:] = np.eye(3) * self.cfg.init_velocity_sigma**2
         self.w = np.zeros(3)
+        self.w_cov = np.eye(3) * self.cfg.spin_sigma**2
         self.last_bounce_t = None
+
+    def set_spin(self, w: np.ndarray, cov_w: np.ndarray) -> None:
+        """The spin (rad/s, T) fed to the model from now on, and its covariance ((rad/s)^2)."""
+        self.w = np.array(w, dtype=np.float64)
+        self.w_cov = np.array(cov_w, dtype=np.float64).reshape(3, 3)
+
+    def process_noise(self) -> tuple[np.ndarray, np.ndarray]:
+        """(Qa, Qb): white-acceleration noise intensity (3x3, m^2/s^3) at the current velocity
+        and spin covariance, and the velocity covariance added at a contact (3x3, m^2/s^2)."""
+        v = self.x[3:]
+        Vx = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+        km = self.params.k_magnus
+        Qa = np.eye(3) * self.cfg.accel_sigma**2 + km**2 * Vx @ self.w_cov @ Vx.T
+        k = SHELL_INERTIA_FACTOR
+        G = k / (1.0 + k) * BALL_RADIUS * np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0, 0, 0]])
+        Qb = np.eye(3) * self.cfg.bounce_velocity_sigma**2 + G @ self.w_cov @ G.T
+        return 0.5 * (Qa + Qa.T), 0.5 * (Qb + Qb.T)
 
     def predict(self, t: float) -> bool:
         """Advance to time t (s). Returns True when a table contact happened in between."""
@@ -77,15 +111,8 @@ class BallEKF:
         if dt <= 0.0:
             return False
         self._arrays()
-        tau = kn.ekf_predict(
-            self.x,
-            self.P,
-            self.w,
-            dt,
-            self._m,
-            self.cfg.accel_sigma,
-            self.cfg.bounce_velocity_sigma,
-        )
+        Qa, Qb = self.process_noise()
+        tau = ek.ekf_predict_cov(self.x, self.P, self.w, dt, self._m, Qa, Qb)
         self.t = float(t)
         if tau >= 0.0:
             self.last_bounce_t = self.t - dt + tau
@@ -110,13 +137,13 @@ class BallEKF:
             B[3:, 3:] = ff.bounce_jacobian(np.array(vc), self.w, self.bounce)
             F2 = ff.transition(np.array(v1), np.array(w1), dt - tau, self.params)
             F = F2 @ B @ F1
-        q = self.cfg.accel_sigma**2
+        Qa, Qb = self.process_noise()
         Q = np.zeros((6, 6))
-        Q[:3, :3] = np.eye(3) * q * dt**3 / 3.0
-        Q[:3, 3:] = Q[3:, :3] = np.eye(3) * q * dt**2 / 2.0
-        Q[3:, 3:] = np.eye(3) * q * dt
+        Q[:3, :3] = Qa * dt**3 / 3.0
+        Q[:3, 3:] = Q[3:, :3] = Qa * dt**2 / 2.0
+        Q[3:, 3:] = Qa * dt
         if tau is not None:
-            Q[3:, 3:] += np.eye(3) * self.cfg.bounce_velocity_sigma**2
+            Q[3:, 3:] += Qb
         self.P = F @ self.P @ F.T + Q
         self.P = 0.5 * (self.P + self.P.T)
         self.x = np.array([*p1, *v1])
@@ -135,13 +162,13 @@ class BallEKF:
         """y^T S^-1 y; NaN (never inside a gate) when S is not positive definite."""
         self._arrays()
         return float(
-            kn.ekf_mahalanobis2(self.x, self.P, p_meas, cov, self.cfg.measurement_floor**2)
+            ek.ekf_mahalanobis2(self.x, self.P, p_meas, cov, self.cfg.measurement_floor**2)
         )
 
     def update(self, p_meas: np.ndarray, cov: np.ndarray) -> bool:
         """Position update; returns False (and leaves the state) if the result is not finite."""
         self._arrays()
-        return bool(kn.ekf_update(self.x, self.P, p_meas, cov, self.cfg.measurement_floor**2))
+        return bool(ek.ekf_update(self.x, self.P, p_meas, cov, self.cfg.measurement_floor**2))
 
     def update_reference(self, p_meas: np.ndarray, cov: np.ndarray) -> bool:
         """``update`` in numpy (tests)."""

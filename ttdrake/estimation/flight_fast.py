@@ -90,9 +90,13 @@ def step_with_bounce(
 ) -> tuple[Vec, Vec, Vec, float | None]:
     """Advance dt (s); a table contact inside the step is located by bisection on
     z = BALL_RADIUS and applied as a velocity/spin reset. Returns (p, v, w, tau) with tau the
-    time of the contact from the step's start (None without contact)."""
+    time of the contact from the step's start (None without contact).
+
+    Whether the crossing is on the table is decided at the located contact point, as the physics
+    engine does: the step's end point has moved on by up to the horizontal speed times dt (3 cm
+    at 5 m/s and 150 fps, 20 cm at 25 fps), off the table for a ball landing near a line."""
     p1, v1 = rk4(p, v, w, dt, prm)
-    if not (p1[2] < BALL_RADIUS <= p[2] and v1[2] < 0.0 and on_table(p1[0], p1[1])):
+    if not (p1[2] < BALL_RADIUS <= p[2] and v1[2] < 0.0):
         return p1, v1, w, None
     lo, hi = 0.0, dt
     for _ in range(30):
@@ -104,6 +108,8 @@ def step_with_bounce(
             hi = mid
     tau = 0.5 * (lo + hi)
     pc, vc = rk4(p, v, w, tau, prm)
+    if not on_table(pc[0], pc[1]):
+        return p1, v1, w, None  # through the surface's plane beside the table: no contact
     v_out, w_out = table_bounce(np.array(vc), np.array(w), model)
     vb = (float(v_out[0]), float(v_out[1]), float(v_out[2]))
     wb = (float(w_out[0]), float(w_out[1]), float(w_out[2]))

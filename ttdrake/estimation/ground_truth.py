@@ -58,7 +58,8 @@ def simulate_flight(
     x_end: float = HIT_PLANE_X,
 ) -> BallTrajectory:
     """Integrate from (p0, v0, w0) at t = 0 until x_T crosses ``x_end`` (or ``t_max``), with
-    table bounces on the playing surface. Contacts appear as two knots at the same time."""
+    table bounces on the playing surface (decided at the located contact point, as the physics
+    engine does). Contacts appear as two knots at the same time."""
     table = TableGeometry()
     ts, ps, vs, ws = (
         [0.0],
@@ -70,7 +71,8 @@ def simulate_flight(
     t_bounce, t_hit = float("nan"), float("nan")
     while t < t_max:
         p1, v1 = rk4_step(p, v, w, dt, params)
-        if p1[2] < BALL_RADIUS <= p[2] and v1[2] < 0.0 and table.on_table(p1[0], p1[1]):
+        contact = None
+        if p1[2] < BALL_RADIUS <= p[2] and v1[2] < 0.0:
             lo, hi = 0.0, dt
             for _ in range(50):
                 mid = 0.5 * (lo + hi)
@@ -78,6 +80,11 @@ def simulate_flight(
                 lo, hi = (mid, hi) if pm[2] > BALL_RADIUS else (lo, mid)
             tau = 0.5 * (lo + hi)
             pc, vc = rk4_step(p, v, w, tau, params)
+            # on the table where the ball meets the surface's plane, not where the step ends
+            if table.on_table(pc[0], pc[1]):
+                contact = (tau, pc, vc)
+        if contact is not None:
+            tau, pc, vc = contact
             ts.append(t + tau), ps.append(pc), vs.append(vc), ws.append(w)
             v_out, w_out = table_bounce(vc, w, bounce)
             t, p, v, w = t + tau, pc, np.asarray(v_out), np.asarray(w_out)

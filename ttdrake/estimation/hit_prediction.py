@@ -6,7 +6,7 @@ step by bisection. The covariance follows the linearised flight, then is mapped 
 a position error dx along x_T shifts the crossing time by dt = -dx / v_x, so the state on the
 plane changes by -(dx / v_x) (v, a). The spin's own uncertainty is not propagated.
 
-The flight and covariance run in one compiled kernel (``kernels.hit_kernel``, about 0.1 ms per
+The flight and covariance run in one compiled kernel (``hit_kernels.hit_kernel``, about 0.1 ms per
 prediction against 5 to 8 ms for :func:`predict_hit_reference`, the same computation in Python);
 a test checks the crossing against the physics engine's (``simulate.fly_to_plane``).
 """
@@ -18,7 +18,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ttdrake.estimation import flight_fast as ff
-from ttdrake.estimation import kernels as kn
+from ttdrake.estimation import flight_kernels as fk
+from ttdrake.estimation import hit_kernels as hk
 from ttdrake.physics.bounce import REALISTIC, BounceModel
 from ttdrake.physics.flight import FlightParams, acceleration
 from ttdrake.physics.table import HIT_PLANE_X
@@ -58,7 +59,7 @@ def predict_hit(
     t_max: float = 1.5,
 ) -> HitPrediction:
     """Integrate (p, v) = x from time t (s) to the plane; invalid if it is not reached in t_max
-    seconds while moving towards the robot. Compiled (``kernels.hit_kernel``); the same
+    seconds while moving towards the robot. Compiled (``hit_kernels.hit_kernel``); the same
     computation as :func:`predict_hit_reference`."""
     x = np.asarray(x, dtype=float)
     if not (np.all(np.isfinite(x)) and x[0] > x_plane and x[3] < -0.1):
@@ -67,10 +68,10 @@ def predict_hit(
     key = (params.k_drag, params.k_magnus, params.gravity, bounce)
     m = _MODELS.get(key)
     if m is None:
-        m = _MODELS[key] = kn.model_vector(params, bounce)
+        m = _MODELS[key] = fk.model_vector(params, bounce)
     state = np.empty(9)
     C = np.empty((6, 6))
-    elapsed = kn.hit_kernel(
+    elapsed = hk.hit_kernel(
         np.ascontiguousarray(x[:6]),
         np.ascontiguousarray(P, dtype=float),
         np.ascontiguousarray(w, dtype=float),

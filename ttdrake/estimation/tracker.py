@@ -7,13 +7,19 @@ Per stereo frame (time t, triangulated candidates):
 - a track: the EKF predicts to t (table bounce included), the candidate with the smallest
   Mahalanobis distance inside the gate updates it, the others are outliers. A tentative track
   is confirmed after ``confirm_updates`` updates and dropped after ``tentative_misses``
-  consecutive misses; a confirmed track is dropped after ``lost_timeout_s`` without an update,
+  consecutive misses; a confirmed track is dropped after the lost timeout without an update,
   when it leaves the working volume, or if its state stops being finite;
 - the spin is refitted from the positions since the last bounce (``spin_fit``); after a bounce
   the spin carried through the bounce model is the prior of the next segment's fit.
 
 ``estimate()`` says whether there is an estimate; it never holds NaN. The per-frame numerics
-(EKF, ROI windows, spin fit) run in the compiled kernels of ``kernels``.
+(EKF, ROI windows, spin fit) run in compiled kernels (``ekf_kernels``, ``camera_kernels``,
+``spin_kernels``).
+
+Time constants (initiation gap, lost timeout, bounce exclusion) follow the camera rate the
+tracker is built for (``rate_hz``, ``TrackerConfig.timing``). Frames from two cameras exposed
+at different times (software pairing) go through ``step_stereo``, which brings the earlier
+camera's detections to the later time (``stereo_sync``) before triangulating them.
 """
 
 from __future__ import annotations
@@ -23,30 +29,68 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ttdrake.estimation import kernels as kn
-from ttdrake.estimation.camera_model import StereoRig
+from ttdrake.estimation import camera_kernels as ck
+from ttdrake.estimation import flight_kernels as fk
+from ttdrake.estimation.camera_model import DEFAULT_RATE_HZ, StereoRig
+from ttdrake.estimation.detection import Detection
 from ttdrake.estimation.ekf import BallEKF, EkfConfig
 from ttdrake.estimation.spin_fit import SpinFitConfig, fit_spin
-from ttdrake.estimation.triangulation import BallPoint, camera_rows
+from ttdrake.estimation.stereo_sync import CameraFrame, StereoSyncConfig, synchronise
+from ttdrake.estimation.triangulation import (
+    BallPoint,
+    TriangulationConfig,
+    camera_rows,
+    triangulate,
+)
 from ttdrake.physics.bounce import REALISTIC, BounceModel
 from ttdrake.physics.flight import FlightParams
 
 
 @dataclass(frozen=True)
+class TrackerTiming:
+    """The tracker's time constants at one camera rate (s); see ``TrackerConfig.timing``."""
+
+    init_max_gap_s: float  # oldest frame paired with the current one at initiation
+    lost_timeout_s: float  # without an update, a confirmed track is dropped after this
+    bounce_exclusion_s: float  # positions this close after a bounce are not fitted
+
+
+@dataclass(frozen=True)
 class TrackerConfig:
+    """Tracker settings. Each time constant is the longer of a time (``*_s``) and a number of
+    camera frame periods (``*_frames``), so that it follows the camera rate the tracker is built
+    for: the times hold at 150 fps, the frame counts at low rates (25 fps) where a fixed time
+    would be shorter than a frame or two. Counts (``confirm_updates``, ...) are in frames."""
+
     ekf: EkfConfig = field(default_factory=EkfConfig)
     spin: SpinFitConfig = field(default_factory=SpinFitConfig)
     init_speed: tuple[float, float] = (1.5, 20.0)  # m/s, speeds that can start a track
     init_max_gap_s: float = 0.035  # s, oldest frame paired with the current one at initiation
+    init_max_gap_frames: float = 2.5  # frame periods, at least that (a dropped frame bridged)
     confirm_updates: int = 3  # updates before a track is reported
     tentative_misses: int = 2  # consecutive misses that drop a tentative track
     lost_timeout_s: float = 0.10  # s without an update that drop a confirmed track
+    lost_timeout_frames: float = 3.5  # frame periods, at least that (3 missed frames survive)
     volume_min: tuple[float, float, float] = (-1.5, -2.0, -0.7)  # m, T
     volume_max: tuple[float, float, float] = (4.5, 2.0, 2.5)  # m, T
     spin_prior_sigma: float = 60.0  # rad/s, prior spread of the spin before any fit
     bounce_spin_sigma: float = 12.0  # rad/s, extra spread of the spin carried through a bounce
     bounce_exclusion_s: float = 0.008  # s, positions this close after a bounce are not fitted
+    # frame periods, at least that: 0 as the exclusion is set by the contact (the bounce time's
+    # uncertainty, a few ms), not by the frame rate
+    bounce_exclusion_frames: float = 0.0
     spin_refit_every: int = 2  # refit the spin every this many new positions
+
+    def timing(self, rate_hz: float) -> TrackerTiming:
+        """The time constants (s) for a camera at ``rate_hz`` (Hz)."""
+        if not (np.isfinite(rate_hz) and rate_hz > 0.0):
+            raise ValueError(f"rate_hz must be finite and > 0 Hz, got {rate_hz!r}")
+        period = 1.0 / float(rate_hz)
+        return TrackerTiming(
+            init_max_gap_s=max(self.init_max_gap_s, self.init_max_gap_frames * period),
+            lost_timeout_s=max(self.lost_timeout_s, self.lost_timeout_frames * period),
+            bounce_exclusion_s=max(self.bounce_exclusion_s, self.bounce_exclusion_frames * period),
+        )
 
 
 @dataclass(frozen=True)
@@ -62,17 +106,25 @@ class BallEstimate:
 
 
 class BallTracker:
-    """Stateful tracker; copy with ``copy.deepcopy`` (done by Drake for abstract state)."""
+    """Stateful tracker; copy with ``copy.deepcopy`` (done by Drake for abstract state).
+
+    ``rate_hz`` (Hz) is the camera frame rate (``CameraModel.rate_hz``): it sets the time
+    constants (``TrackerConfig.timing``)."""
 
     def __init__(
         self,
         params: FlightParams | None = None,
         bounce: BounceModel = REALISTIC,
         cfg: TrackerConfig | None = None,
+        rate_hz: float = DEFAULT_RATE_HZ,
     ) -> None:
         self.params = params or FlightParams()
         self.bounce = bounce
         self.cfg = cfg or TrackerConfig()
+        self.rate_hz = float(rate_hz)
+        self.timing = self.cfg.timing(self.rate_hz)
+        # each camera's last frame (``step_stereo``): kept across tracks
+        self._frames: tuple[CameraFrame | None, CameraFrame | None] = (None, None)
         self.reset()
 
     def reset(self) -> None:
@@ -124,7 +176,7 @@ class BallTracker:
             self.t_last_update = t
             if self.updates >= self.cfg.confirm_updates:
                 self.confirmed = True
-            if t >= self._seg_start + self.cfg.bounce_exclusion_s:
+            if t >= self._seg_start + self.timing.bounce_exclusion_s:
                 self._seg_append(t, best.p_TB)
                 if self._seg_n % self.cfg.spin_refit_every == 0:
                     self._refit_spin()
@@ -135,6 +187,45 @@ class BallTracker:
             self.reset()
             self._remember(t, points)
         return best
+
+    def step_stereo(
+        self,
+        rig: StereoRig,
+        t_left: float,
+        left: list[Detection],
+        t_right: float,
+        right: list[Detection],
+        tri: TriangulationConfig,
+        sync: StereoSyncConfig | None = None,
+    ) -> BallPoint | None:
+        """Process one pair of frames exposed at t_left and t_right (s; free-running cameras
+        paired in software): the earlier camera's detections are moved to the later time
+        (``stereo_sync.synchronise``: by a confirmed track's predicted motion, else by their
+        image velocity), triangulated, and the point measured at that time."""
+        predict = self.predicted_position if self.confirmed else None
+        t, dl, dr = synchronise(rig, t_left, left, t_right, right, predict, self._frames, sync)
+        self._frames = (
+            CameraFrame(float(t_left), np.array([(d.u, d.v) for d in left]).reshape(-1, 2)),
+            CameraFrame(float(t_right), np.array([(d.u, d.v) for d in right]).reshape(-1, 2)),
+        )
+        return self.step(t, triangulate(rig, dl, dr, tri))
+
+    def predicted_position(self, t: float) -> np.ndarray | None:
+        """The track's ball position p_TB (m) predicted to time t (s), table bounce included
+        (backwards without one), or None without a track."""
+        ekf = self.ekf
+        if ekf is None:
+            return None
+        x, w = ekf.x, ekf.w
+        dt = float(t) - ekf.t
+        if dt >= 0.0:
+            out = np.empty(9)
+            fk.step_with_bounce(
+                x[0], x[1], x[2], x[3], x[4], x[5], w[0], w[1], w[2], dt, ekf._m, out
+            )
+            return out[:3]
+        q = fk.rk4(x[0], x[1], x[2], x[3], x[4], x[5], w[0], w[1], w[2], dt, ekf._m)
+        return np.array(q[:3])
 
     def estimate(self) -> BallEstimate:
         ekf = self.ekf
@@ -157,7 +248,7 @@ class BallTracker:
         rows = camera_rows(rig)
         widths = np.array([float(cam.width) for cam in rig.cameras])
         out = self._roi_out
-        if not kn.roi_windows(ekf.x, ekf.w, ekf.P, dt, ekf._m, rows, widths, out):
+        if not ck.roi_windows(ekf.x, ekf.w, ekf.P, dt, ekf._m, rows, widths, out):
             return None
         return [(float(out[c, 0]), float(out[c, 1]), float(out[c, 2])) for c in range(2)]
 
@@ -173,10 +264,10 @@ class BallTracker:
             return True
         if not self.confirmed:
             return self.misses >= self.cfg.tentative_misses
-        return t - self.t_last_update > self.cfg.lost_timeout_s
+        return t - self.t_last_update > self.timing.lost_timeout_s
 
     def _remember(self, t: float, points: list[BallPoint]) -> None:
-        self.recent = [(tr, ps) for tr, ps in self.recent if t - tr <= self.cfg.init_max_gap_s]
+        self.recent = [(tr, ps) for tr, ps in self.recent if t - tr <= self.timing.init_max_gap_s]
         self.recent.append((t, [pt.p_TB for pt in points]))
 
     def _try_start(self, t: float, points: list[BallPoint]) -> None:
@@ -184,7 +275,7 @@ class BallTracker:
         lo, hi = self.cfg.init_speed
         for tr, ps in self.recent:
             dt = t - tr
-            if dt <= 0.0 or dt > self.cfg.init_max_gap_s:
+            if dt <= 0.0 or dt > self.timing.init_max_gap_s:
                 continue
             for q in ps:
                 for pt in points:
@@ -241,7 +332,7 @@ class BallTracker:
             prior_sigma=self._w_prior_sigma,
         )
         if fit is not None and np.all(np.isfinite(fit.w)):
-            self.ekf.w = fit.w
+            self.ekf.set_spin(fit.w, fit.cov_w)  # the model noise follows the fit's uncertainty
             # what a bounce carries over: this segment's fit uncertainty
             self._w_prior_sigma_next = float(
                 np.sqrt(max(np.max(np.linalg.eigvalsh(fit.cov_w)), 0.0))

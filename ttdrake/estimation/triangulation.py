@@ -8,26 +8,101 @@ constraint: two different objects rarely satisfy it), the point lies inside the 
 in front of both cameras, and it is used once only (greedy on the reprojection error).
 Remaining ambiguity (a second orange ball seen by both cameras) is resolved by the tracker's
 Mahalanobis gate downstream.
+
+Pixel noise and the gate. A detection's pixel error combines the ball detector's own error
+(measured on rendered sequences: ``benchmarks/perception.py``) and the calibration's (its RMS
+reprojection error; the corner RMS alone understates a ball detector's error). Both are 2-D RMS
+figures (px per point, as the benchmark and OpenCV report them), so the per-axis standard
+deviation is ``pixel_sigma = sqrt(detector^2 + calibration^2) / sqrt(2)``
+(:func:`combined_pixel_sigma`). It scales the point covariance, and it sets the gate: a pair's
+four reprojection residuals leave 4 - 3 = 1 degree of freedom, so 4 RMS^2 / sigma^2 follows
+chi-square(1) and the RMS gate passing a correct pair with probability p is
+``sigma * sqrt(chi2_1(p) / 4)`` (:func:`reprojection_gate`).
+:meth:`TriangulationConfig.for_rig` takes the calibration's figure from the rig.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from statistics import NormalDist
 
 import numpy as np
 
-from ttdrake.estimation import kernels as kn
+from ttdrake.estimation import camera_kernels as ck
 from ttdrake.estimation.camera_model import CameraModel, StereoRig
 from ttdrake.estimation.detection import Detection
+
+#: px, 2-D RMS error of the ball detector: ``detection_error_px_rms`` of
+#: benchmarks/results/perception.json (rendered images at 640 x 512, sensor noise, 2 ms exposure,
+#: distractors); the fast simulated cameras draw their pixel error from the same figure
+DETECTOR_ERROR_RMS_PX = 0.45
+#: px, 2-D RMS reprojection error assumed for a calibration that does not record it (*choose*:
+#: a usable checkerboard calibration reaches 0.1 to 0.5 px; the larger end, to be safe)
+UNKNOWN_CALIBRATION_RMS_PX = 0.5
+#: probability that a correct pair passes the reprojection gate (Gaussian pixel noise)
+GATE_PROBABILITY = 0.9999
+
+
+def combined_pixel_sigma(detector_rms_px: float, calibration_rms_px: float) -> float:
+    """Per-axis standard deviation (px) of a detection from the detector's 2-D RMS error and
+    the calibration's 2-D RMS reprojection error (px): sqrt(det^2 + calib^2) / sqrt(2)."""
+    if not (detector_rms_px >= 0.0 and calibration_rms_px >= 0.0):
+        raise ValueError(
+            f"pixel errors must be >= 0 px, got {detector_rms_px} and {calibration_rms_px}"
+        )
+    return math.hypot(detector_rms_px, calibration_rms_px) / math.sqrt(2.0)
+
+
+def reprojection_gate(pixel_sigma: float, probability: float = GATE_PROBABILITY) -> float:
+    """RMS reprojection threshold (px, over a pair's four coordinates) that a correct pair with
+    per-axis pixel noise ``pixel_sigma`` (px) passes with ``probability``: 4 RMS^2 / sigma^2 is
+    chi-square with 1 degree of freedom (4 residuals, 3 coordinates fitted)."""
+    if not 0.0 < probability < 1.0:
+        raise ValueError(f"probability must be in (0, 1), got {probability}")
+    k = NormalDist().inv_cdf(0.5 * (1.0 + probability))  # sqrt of chi2_1's quantile
+    return pixel_sigma * k / 2.0
 
 
 @dataclass(frozen=True)
 class TriangulationConfig:
-    max_reprojection_px: float = 2.0  # px, RMS over both cameras
-    pixel_sigma: float = 0.5  # px, detection noise used for the point covariance
+    """Pixel noise, gate and working volume. The defaults hold for the exact (simulated) rig
+    and the measured detector; :meth:`for_rig` sets them for a calibrated rig."""
+
+    # px, per-axis pixel noise of a detection (detector and calibration): point covariance, gate
+    pixel_sigma: float = combined_pixel_sigma(DETECTOR_ERROR_RMS_PX, 0.0)
+    # px, RMS reprojection gate over both cameras; None: reprojection_gate(pixel_sigma, p)
+    max_reprojection_px: float | None = None
+    gate_probability: float = GATE_PROBABILITY  # a correct pair passes the gate this often
     volume_min: tuple[float, float, float] = (-1.5, -2.0, -0.8)  # m, in T (floor at -0.76)
     volume_max: tuple[float, float, float] = (4.5, 2.0, 2.5)  # m, in T
     gauss_newton_iterations: int = 2
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.pixel_sigma) and self.pixel_sigma > 0.0):
+            raise ValueError(f"pixel_sigma must be > 0 px, got {self.pixel_sigma}")
+        if self.max_reprojection_px is None:
+            gate = reprojection_gate(self.pixel_sigma, self.gate_probability)
+            object.__setattr__(self, "max_reprojection_px", gate)
+
+    @classmethod
+    def from_errors(
+        cls, detector_rms_px: float, calibration_rms_px: float, **overrides
+    ) -> TriangulationConfig:
+        """The config for a detector's and a calibration's 2-D RMS errors (px): pixel noise
+        :func:`combined_pixel_sigma`, the gate from it (``overrides``: other fields)."""
+        sigma = combined_pixel_sigma(detector_rms_px, calibration_rms_px)
+        return cls(pixel_sigma=sigma, **overrides)
+
+    @classmethod
+    def for_rig(
+        cls, rig: StereoRig, detector_rms_px: float = DETECTOR_ERROR_RMS_PX, **overrides
+    ) -> TriangulationConfig:
+        """The config for a rig: its calibration's RMS (``StereoRig.calibration_rms_px``;
+        ``UNKNOWN_CALIBRATION_RMS_PX`` where it was not recorded) with the detector's error."""
+        calib = rig.calibration_rms_px
+        calib = UNKNOWN_CALIBRATION_RMS_PX if calib is None else calib
+        return cls.from_errors(detector_rms_px, calib, **overrides)
 
 
 @dataclass(frozen=True)
@@ -111,7 +186,7 @@ def triangulate(
 ) -> list[BallPoint]:
     """Consistent 3-D candidates from the two cameras' detections, best (lowest reprojection
     error) first; each detection is used at most once. Undistortion and triangulation of all
-    pairs are compiled (``kernels.triangulate_all``: OpenCV's iterative undistortion and
+    pairs are compiled (``camera_kernels.triangulate_all``: OpenCV's iterative undistortion and
     :func:`triangulate_pair`; :func:`triangulate_reference` is the cv2/numpy version)."""
     if not left or not right:
         return []
@@ -119,7 +194,7 @@ def triangulate(
     uv_r = np.array([(d.u, d.v) for d in right])
     nl, nr = len(left), len(right)
     res = np.empty((nl * nr, 14))
-    kn.triangulate_all(uv_l, uv_r, camera_rows(rig), cfg.gauss_newton_iterations, _volume(cfg), res)
+    ck.triangulate_all(uv_l, uv_r, camera_rows(rig), cfg.gauss_newton_iterations, _volume(cfg), res)
     pairs = [
         (float(res[k, 1]), k // nr, k % nr)
         for k in range(nl * nr)

@@ -49,7 +49,15 @@ class PhysicsConfig:
         return cls(bounce=bounce_model(bounce), **overrides)
 
     def param_vector(self) -> np.ndarray:
-        """The engine's parameter vector (layout: engine.P_*)."""
+        """The engine's parameter vector (layout: engine.P_*). The scene engine's table surface
+        is z_T = 0 with the net up: a table off that (``TableGeometry.surface_z``,
+        ``net_mounted``) is an error here; ``simulate.sample_flight`` flies one ball over it."""
+        if not self.table.nominal_surface:
+            raise ValueError(
+                "the scene engine models the table surface at z_T = 0 with the net up; got "
+                f"surface_z = {self.table.surface_z} m, net_mounted = {self.table.net_mounted} "
+                "(use ttdrake.physics.simulate.sample_flight for such a table)"
+            )
         prm = np.zeros(engine.N_PARAMS)
         prm[engine.P_KD] = self.flight.k_drag
         prm[engine.P_KM] = self.flight.k_magnus

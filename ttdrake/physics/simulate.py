@@ -3,12 +3,14 @@
 These wrap the compiled engine for N balls at once. ``advance`` is the one-period update the
 BallFlight system calls; ``trajectories`` strings such periods together; ``fly_to_plane``
 carries incoming balls (a serve, a ball machine's shot) through their bounces to a plane such as
-the hitting plane.
+the hitting plane. ``sample_flight`` is one ball's reference flight sampled at given times, with
+the contacts chosen and the table's real geometry (its surface height, whether a net is up).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Collection
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -150,4 +152,132 @@ def fly_to_plane(
         table_bounces=outs[:, 4].astype(np.int64),
         first_bounce=rec_all[:, 0, 1:4],
         touched_net=net_touch,
+    )
+
+
+#: the contacts ``sample_flight`` can model
+CONTACT_KINDS = ("table", "net", "floor")
+
+
+@dataclass(frozen=True)
+class SampledFlight:
+    """One ball's flight at the requested times, and every contact on the way (frame T)."""
+
+    t: np.ndarray  # (M,) s, the sample times
+    state: np.ndarray  # (M, 9) p_TB (m), v_TB (m/s), w_B (rad/s) at each sample time
+    contact_t: np.ndarray  # (K,) s, contact times in order
+    contact_p: np.ndarray  # (K, 3) m, ball centre at each contact
+    contact_kind: tuple[str, ...]  # "table", "net" or "floor" per contact
+    rest_t: float  # s, when the ball came to rest on the table or floor (NaN if it did not)
+
+    @property
+    def p(self) -> np.ndarray:
+        return self.state[:, :3]
+
+    @property
+    def v(self) -> np.ndarray:
+        return self.state[:, 3:6]
+
+    @property
+    def w(self) -> np.ndarray:
+        return self.state[:, 6:9]
+
+    def contacts_of(self, kind: str) -> np.ndarray:
+        """Times (s) of the contacts of one kind."""
+        return self.contact_t[[k == kind for k in self.contact_kind]]
+
+
+def _flight_events(prm: np.ndarray, contacts: Collection[str], net_mounted: bool):
+    """Event rows (engine layout, all terminal so each contact ends a call) and their kinds."""
+    r = prm[engine.P_R]
+    rows, kinds = [], []
+    if "table" in contacts:
+        rows.append((0.0, 0.0, 1.0, r, engine.KIND_TABLE))
+        kinds.append("table")
+    if "floor" in contacts:
+        rows.append((0.0, 0.0, 1.0, prm[engine.P_FLOOR] + r, engine.KIND_FLOOR))
+        kinds.append("floor")
+    if "net" in contacts and net_mounted:
+        rows.append((-1.0, 0.0, 0.0, -(prm[engine.P_NETX] - r), engine.KIND_NET))
+        rows.append((1.0, 0.0, 0.0, prm[engine.P_NETX] + r, engine.KIND_NET))
+        kinds += ["net", "net"]
+    ev = np.empty((len(rows), engine.EV_COLS))
+    for k, (nx, ny, nz, d, kind) in enumerate(rows):
+        engine.set_event(ev, k, nx, ny, nz, d, 0.0, kind, engine.FLAG_TERMINAL)
+    return ev, kinds
+
+
+def sample_flight(
+    state: np.ndarray,
+    times: np.ndarray,
+    config: PhysicsConfig | None = None,
+    contacts: Collection[str] = ("table", "net"),
+) -> SampledFlight:
+    """One ball from ``state`` (9,: p_TB, v_TB, w_B in frame T) at t = 0, sampled at ``times``
+    (s, non-decreasing, >= 0), flown by the compiled engine (RK4 steps of ``config.step``,
+    contacts located inside the step, the impact law of ``config.bounce``).
+
+    ``contacts``: any of ``CONTACT_KINDS`` ("table": the playing surface over the table's area;
+    "net": both faces of the net, when ``config.table.net_mounted``; "floor"); an empty
+    collection gives free flight. ``config.table.surface_z`` (m) places the playing surface off
+    z_T = 0: the engine then runs in a frame shifted by it (the flight does not depend on
+    height), the floor staying at ``floor_z`` in T. A ball that comes to rest on a surface stays
+    there. Each contact ends an engine call and the next starts its own step grid from it.
+    """
+    config = config or PhysicsConfig()
+    table = config.table
+    contacts = tuple(contacts)
+    unknown = sorted(set(contacts) - set(CONTACT_KINDS))
+    if unknown:
+        raise ValueError(f"unknown contacts {unknown}; choose from {CONTACT_KINDS}")
+    if not np.isfinite(table.surface_z):
+        raise ValueError(f"table.surface_z must be finite, got {table.surface_z!r}")
+    times = np.asarray(times, dtype=float).reshape(-1)
+    if not np.all(np.isfinite(times)) or np.any(times < 0.0) or np.any(np.diff(times) < 0.0):
+        raise ValueError("times must be finite, >= 0 and non-decreasing (s)")
+    dz = table.surface_z
+    s = as_batch("ball state", state, 9, n=1)[0].copy()
+    s[2] -= dz  # the engine's frame: the playing surface at z = 0
+    if "table" in contacts:
+        check_outside_table("ball position", s[None, :3], table, config.ball_radius)
+    prm = replace(config, table=replace(table, surface_z=0.0, net_mounted=True)).param_vector()
+    prm[engine.P_FLOOR] = table.floor_z - dz
+    ev, kinds = _flight_events(prm, contacts, table.net_mounted)
+    rk = np.zeros(engine.RACKET_COLS)
+    rec = np.empty((ev.shape[0], 4))
+    out = np.zeros(engine.OUT_COLS)
+    states = np.empty((times.size, 9))
+    c_t, c_p, c_kind = [], [], []
+    t, rest_t = 0.0, float("nan")
+    for i, t_sample in enumerate(times):
+        for _ in range(engine.MAX_EVENTS + 1):
+            if not (np.isnan(rest_t) and t < t_sample):
+                break
+            rec[:] = np.nan
+            status = engine.fly(s, t_sample - t, config.step, prm, ev, rk, rec, out)
+            if status == engine.STATUS_TIME:
+                t = t_sample
+                break
+            hit = np.flatnonzero(~np.isnan(rec[:, 0]))  # the call ends at its first contact
+            k = int(hit[0])
+            c_t.append(t + rec[k, 0])
+            c_p.append(rec[k, 1:4] + (0.0, 0.0, dz))
+            c_kind.append(kinds[k])
+            t += out[0]
+            if status == engine.STATUS_REST:
+                rest_t = t
+        else:
+            raise RuntimeError(
+                f"sample_flight: more than {engine.MAX_EVENTS} contacts before t = {t_sample} s "
+                "(a trapped ball)"
+            )
+        states[i] = s
+        states[i, 2] += dz
+    return SampledFlight(
+        t=times,
+        state=states,
+        contact_t=np.array(c_t),
+        contact_p=np.array(c_p).reshape(-1, 3),
+        contact_kind=tuple(c_kind),
+        rest_t=rest_t,
     )

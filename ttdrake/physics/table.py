@@ -37,7 +37,12 @@ HIT_PLANE_X = -0.20  # m
 
 @dataclass(frozen=True)
 class TableGeometry:
-    """Dimensions of the table in frame T (all metres)."""
+    """Dimensions of the table in frame T (all metres).
+
+    ``surface_z`` and ``net_mounted`` describe a real table that differs from the nominal one
+    (its surface a few centimetres off the height frame T was calibrated for, or no net up).
+    Only ``simulate.sample_flight`` honours them; the batched scene engine models the nominal
+    table, and ``PhysicsConfig.param_vector`` refuses any other."""
 
     length: float = TABLE_LENGTH  # along x_T
     width: float = TABLE_WIDTH  # along y_T
@@ -45,6 +50,13 @@ class TableGeometry:
     net_overhang: float = NET_OVERHANG  # net posts beyond each side line
     thickness: float = TABLE_THICKNESS  # top plate, for the "ball inside the table" check
     floor_z: float = -TABLE_HEIGHT  # floor in frame T
+    surface_z: float = 0.0  # height of the playing surface in frame T (0: nominal)
+    net_mounted: bool = True  # whether the net is up
+
+    @property
+    def nominal_surface(self) -> bool:
+        """True for the surface the scene engine models: at z_T = 0 with the net up."""
+        return self.surface_z == 0.0 and self.net_mounted
 
     @property
     def net_x(self) -> float:
