@@ -106,8 +106,14 @@ def summarise(results: Sequence[EpisodeResult], window: int = WINDOW) -> dict:
     }
 
 
-def progress_line(results: Sequence[EpisodeResult], episodes: int, elapsed_s: float) -> str:
-    """One line about the ball just played and the last RUNNING_MEAN balls."""
+def progress_line(
+    results: Sequence[EpisodeResult], episodes: int, elapsed_s: float, warmup: int | None = None
+) -> str:
+    """One line about the ball just played and the last RUNNING_MEAN balls; with the agent's
+    ``warmup``, the collapse warning of ``ttdrake learn`` (``ttdrake.learning.loop.collapsed``)
+    where, after the warm-up, fewer than half of the last 10 balls were returned."""
+    from ttdrake.learning.loop import collapsed
+
     r, last = results[-1], list(results)[-RUNNING_MEAN:]
     done = len(results)
     bar = "#" * round(20 * done / episodes)
@@ -118,6 +124,10 @@ def progress_line(results: Sequence[EpisodeResult], episodes: int, elapsed_s: fl
         f"last {len(last)}: {1e3 * error:6.1f} mm, returned "
         f"{100 * np.mean([x.returned for x in last]):3.0f}%, accepted "
         f"{100 * np.mean([x.accepted for x in last]):3.0f}% | {elapsed_s:6.1f} s"
+    ) + (
+        "  <- few returned: stuck or still learning"
+        if warmup is not None and collapsed([x.returned for x in results], warmup)
+        else ""
     )
 
 

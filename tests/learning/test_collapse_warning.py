@@ -25,3 +25,27 @@ def test_warns_only_after_the_warm_up_and_below_half_returned():
     assert collapse_warning(half, warmup) == ""  # 50 % returned: no warning
     four = _history([True] * warmup + [True] * 4 + [False] * 6)
     assert "only 40% returned" in collapse_warning(four, warmup)
+
+
+def test_the_episode_log_and_the_simulate_line_carry_the_signal(tmp_path):
+    import json
+    from types import SimpleNamespace
+
+    from ttdrake.learning.aprg import AprgAgent, AprgConfig
+    from ttdrake.learning.env import EnvConfig, make_problem
+    from ttdrake.learning.loop import collapsed, run_learning
+    from ttdrake.systems.simulate_run import progress_line
+
+    assert collapsed([True] * 30 + [False] * 10, 30) and not collapsed([False] * 39, 30)
+    # a run of 12 balls with a 1-ball warm-up: every log line says whether it had collapsed
+    agent = AprgAgent(AprgConfig(seed=0, warmup=1, critic_steps=5, actor_steps=2))
+    run_learning(make_problem(EnvConfig()), agent, 12, seed=5, run_dir=tmp_path)
+    lines = [json.loads(x) for x in (tmp_path / "episodes.jsonl").read_text().splitlines()]
+    flags = [r["returned"] for r in lines]
+    assert [r["collapsed"] for r in lines] == [collapsed(flags[: i + 1], 1) for i in range(12)]
+    ball = SimpleNamespace(returned=False, hit=True, goal_error=2.0, accepted=True)
+    good = SimpleNamespace(returned=True, hit=True, goal_error=0.01, accepted=True)
+    stuck = [good] * 5 + [ball] * 10
+    assert "stuck or still learning" in progress_line(stuck, 20, 1.0, warmup=5)
+    assert "stuck" not in progress_line(stuck, 20, 1.0)  # no warm-up given: no verdict
+    assert "stuck" not in progress_line([good] * 15, 20, 1.0, warmup=5)

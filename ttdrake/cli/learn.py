@@ -59,20 +59,15 @@ def learn_scenario(args: argparse.Namespace):
     return scenario
 
 
-COLLAPSE_WINDOW = 10  #: balls over which the return rate is watched after the warm-up
-COLLAPSE_RETURN_RATE = 0.5  #: below this the progress line warns
-
-
 def collapse_warning(hist, warmup: int) -> str:
     """A warning for the progress line when, after the warm-up, fewer than half of the last
-    COLLAPSE_WINDOW balls were returned (a stuck run looks like this: the learning issue's
-    lock-up returned none), else "". The agent's own remedy is always on (the
-    post-optimisation's extra starts from the stored actions the critic rates best)."""
-    if len(hist) < warmup + COLLAPSE_WINDOW:
+    COLLAPSE_WINDOW balls were returned (``ttdrake.learning.loop.collapsed``; the episode log's
+    ``collapsed`` field), else ""."""
+    from ttdrake.learning.loop import COLLAPSE_WINDOW, collapsed
+
+    if not collapsed(hist.returned, warmup):
         return ""
     rate = hist.last(COLLAPSE_WINDOW)["return_rate"]
-    if rate >= COLLAPSE_RETURN_RATE:
-        return ""
     return f"  <- only {100 * rate:.0f}% returned: stuck or still learning"
 
 

@@ -34,6 +34,21 @@ EPISODE_FIELDS = (
 )
 
 
+COLLAPSE_WINDOW = 10  #: balls over which the return rate is watched after the warm-up
+COLLAPSE_RETURN_RATE = 0.5  #: below this return rate a run is flagged as collapsed
+
+
+def collapsed(returned: list[bool], warmup: int) -> bool:
+    """Whether, after the warm-up, fewer than half of the last COLLAPSE_WINDOW balls were
+    returned (``returned``: one flag per ball so far). A stuck run looks like this (the
+    learning issue's lock-up returned none from ball 31 on); so does a run still learning a
+    hard world, which is why it is a warning, not a verdict. The agent's own remedy is always
+    on (the post-optimisation's extra starts from the stored actions the critic rates best)."""
+    if len(returned) < warmup + COLLAPSE_WINDOW:
+        return False
+    return float(np.mean(returned[-COLLAPSE_WINDOW:])) < COLLAPSE_RETURN_RATE
+
+
 @dataclass
 class History:
     """Per-episode record of a learning run (metres, SI reward)."""
@@ -140,6 +155,8 @@ def run_learning(
         for i in range(start, episodes):
             record = play_episode(problem, agent, seed, i)
             hist.append(record)
+            # the collapse warning of the progress line, in the log too
+            record["collapsed"] = collapsed(hist.returned, agent.config.warmup)
             hist.seconds = spent + time.perf_counter() - t0
             if log is not None:
                 log.append(record)
