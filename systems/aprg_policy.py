@@ -10,6 +10,9 @@ Ports
 - input ``stroke_executed`` (10, optional): the planner's committed stroke, whose executed
   action a re-aimed decision keeps (see below).
 - output ``action`` (3): alpha, beta, speed of the current stroke (NaN before the first).
+- input ``stroke_commit_time`` (1, optional): when the swing of the planner's committed stroke
+  starts (s); with ``DecisionRule.commit_lead_s`` no decision is taken whose plan would start
+  after it (see below).
 
 At each periodic tick (``period``, the camera rate by default) the system compares the hit
 prediction with the one it last acted on (kept in its state) and runs the agent (actor, then
@@ -21,9 +24,14 @@ worked on (``min_interval_s``: the decision worker is one thread) and not in the
 before the hit (``stop_before_hit_s``: the arm is committed then). Shortly before the hit
 (``hold_action_s``) a decision keeps the action in force and only re-aims it at the refined
 hitting state: the arm is then deep in its swing, able to shift the racket by centimetres but
-not to take up a new racket speed and face. Where the planner had to lower the racket speed
-of a ball's stroke to reach the hit in time (its nearest executable action), later decisions
-about that ball ask for at most that speed.
+not to take up a new racket speed and face. With ``commit_lead_s`` (the time from a decision to
+its plan taking over: the command latency and the decision delay), a ball's decisions also stop
+once their plans would start after the committed stroke's swing has begun: half of the
+re-aims of a swing under way were rejected in the closed loop (too late, or outside the RSI
+window), and a rejected final decision leaves the arm on a stroke planned for an older
+prediction. Where the planner had to lower the racket speed of a ball's stroke to reach the
+hit in time (its nearest executable action), later decisions about that ball ask for at most
+that speed.
 
 Every decision is appended to the context's decision log (:class:`Decision`: time, the
 prediction, the goal and the action), which the episode monitor reads to tell which prediction
@@ -71,12 +79,38 @@ class DecisionRule:
     #: floors of the standard deviations in the change test (s, m, m/s): a converged
     #: prediction's tiny sigma must not turn every rounding change into a decision
     sigma_floor: tuple[float, float, float] = (5e-4, 1e-3, 0.01)
+    #: from a decision to its plan taking over (s): no decision whose plan would start at or
+    #: after the committed stroke's swing start (``stroke_commit_time``); None: no such stop
+    commit_lead_s: float | None = None
+    #: a later decision about a ball changes the action in force by at most this much per
+    #: component (alpha rad, beta rad, speed m/s): the arm is on its way to that stroke's hit
+    #: configuration, and a far action needs another (None: any change)
+    max_action_change: tuple[float, float, float] | None = None
+    #: with a value, re-decide when the hit time, some hit position or velocity component moved
+    #: by more than these (s, m, m/s) instead of ``change_sigma`` of its std: a moved estimate
+    #: is information, not noise, once the filter is honest about its uncertainty (its std of
+    #: 2-8 cm half a second before the hit would hold back any refinement); what matters is
+    #: whether the move changes the stroke
+    change_threshold: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
         for name in ("change_sigma", "min_interval_s", "stop_before_hit_s", "hold_action_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"DecisionRule.{name} must be finite and >= 0, got {value!r}")
+        lead = self.commit_lead_s
+        if lead is not None and not (math.isfinite(lead) and lead >= 0.0):
+            raise ValueError(f"DecisionRule.commit_lead_s must be None or >= 0, got {lead!r}")
+
+    def committed(self, t: float, commit_time: float, first_decision_t: float) -> bool:
+        """Whether a decision at ``t`` (s) would come too late for the ball's committed stroke,
+        whose swing starts at ``commit_time`` (s; NaN: none), planned after the ball's first
+        decision at ``first_decision_t`` (s; an earlier commit time is an earlier ball's)."""
+        if self.commit_lead_s is None or not math.isfinite(commit_time):
+            return False
+        if commit_time <= first_decision_t:
+            return False
+        return t + self.commit_lead_s >= commit_time - 1e-9
 
     def worth_deciding(self, t: float, pred: np.ndarray, last: np.ndarray, t_last: float) -> bool:
         """Whether prediction ``pred`` (18) at time ``t`` (s) asks for a new decision, given the
@@ -89,6 +123,10 @@ class DecisionRule:
             return True  # the first prediction of a ball
         if t - t_last < self.min_interval_s - 1e-9:
             return False
+        if self.change_threshold is not None:
+            tt, tp, tv = self.change_threshold
+            change = np.abs(np.concatenate([[pred[1] - last[1]], pred[2:8] - last[2:8]]))
+            return bool(np.any(change > np.array([tt, tp, tp, tp, tv, tv, tv])))
         if self.change_sigma == 0.0:
             return True
         ft, fp, fv = self.sigma_floor
@@ -145,6 +183,7 @@ class AprgPolicy(LeafSystem):
         self._prediction = self.DeclareVectorInputPort("hit_prediction", HIT_PREDICTION_SIZE)
         self._goal = self.DeclareVectorInputPort("goal", 2)
         self._executed = self.DeclareVectorInputPort("stroke_executed", STROKE_SIZE)
+        self._commit = self.DeclareVectorInputPort("stroke_commit_time", 1)
         self._agent_index = self.DeclareAbstractParameter(AbstractValue.Make(agent))
         # State: [last prediction acted on (18), stroke (10), action (3), balls decided on (1),
         # t of the last decision (1), evaluations (1)].
@@ -227,6 +266,10 @@ class AprgPolicy(LeafSystem):
         pred = np.asarray(self._prediction.Eval(context), dtype=float)
         s0 = HIT_PREDICTION_SIZE
         decide = self._rule.worth_deciding(t, pred, x[:s0], x[-2])
+        log = context.get_abstract_state(self._log).get_value()
+        if decide and log and self._commit.HasValue(context):
+            commit = float(self._commit.Eval(context)[0])
+            decide = not self._rule.committed(t, commit, log[0].t)
         if decide and not np.isfinite(pred).all():
             raise ValueError("AprgPolicy: the hit prediction has a non-finite entry")
         if self._meter is not None:
@@ -237,7 +280,6 @@ class AprgPolicy(LeafSystem):
         goal = np.asarray(self._goal.Eval(context), dtype=float)
         t_hit, hit_state = pred[1], pred[2:11]
         agent = self.agent(context)
-        log = context.get_abstract_state(self._log).get_value()
         if log and t_hit - t < self._rule.hold_action_s:
             action = self._action_in_force(context, log[-1])  # re-aim the stroke in force
         elif self._explore:
@@ -248,6 +290,10 @@ class AprgPolicy(LeafSystem):
         else:
             action = agent.act(hit_state, goal, explore=False)
         if log:
+            limit = self._rule.max_action_change
+            if limit is not None:
+                force = self._action_in_force(context, log[-1])
+                action = force + np.clip(action - force, -np.asarray(limit), np.asarray(limit))
             action = self._within_reach(context, log[-1], action)
         cpu = time.thread_time() - t1
         if self._meter is not None:

@@ -17,13 +17,16 @@ plant, a Diagram with the ports of ARCHITECTURE.md):
 Real-time budget (the design): the frame loop (perception, the hit prediction and the policy's
 cheap "is this worth a decision" check) runs every camera frame and must fit in one (6.7 ms at
 150 fps). A decision (APRG's act() with its post-optimisation, then the plan) runs in a decision
-worker: it is taken only when the prediction has moved by more than its own uncertainty
-(``change_sigma``), at most one per ``decision_delay_s``, and not in the last
-``stop_before_hit_s`` before the hit; its plan takes over ``decision_delay_s`` after the
-prediction it used (``StrokePlannerSystem(decision_delay_s=...)``), so the simulation is as late
-as the robot would be. The first decision of a ball is an early plan that starts the wind-up;
-later ones refine it. A request the planner rejects is re-planned at the nearest action it can
-execute (``fallback``).
+worker: it is taken only when the prediction has moved by more than matters to the stroke
+(``change_threshold``; or by ``change_sigma`` of its own uncertainty), at most one per
+``decision_delay_s``, not once its plan would start in the committed stroke's swing
+(``commit_at_swing``, the planner's ``stroke_commit_time``) and not in the last
+``stop_before_hit_s`` before the hit; a later decision about a ball moves its action by at most
+``max_action_change``. Its plan takes over ``decision_delay_s`` after the prediction it used
+(``StrokePlannerSystem(decision_delay_s=...)``), so the simulation is as late as the robot
+would be. The first decision of a ball is an early plan that starts the wind-up; later ones
+refine it. A request the planner rejects is re-planned at the nearest action it can execute
+(``fallback``).
 """
 
 from __future__ import annotations
@@ -72,6 +75,17 @@ def decision_rule(config: ControllerConfig) -> DecisionRule:
         stop_before_hit_s=config.stop_before_hit(),
         hold_action_s=config.hold_action_s,
         sigma_floor=SIGMA_FLOOR,
+        change_threshold=(
+            None if config.change_threshold is None else tuple(config.change_threshold)
+        ),
+        max_action_change=(
+            None if config.max_action_change is None else tuple(config.max_action_change)
+        ),
+        commit_lead_s=(
+            config.latency.command_latency_s + config.decision_delay_s
+            if config.commit_at_swing
+            else None
+        ),
     )
 
 
@@ -141,6 +155,10 @@ def build_controller(
     builder.Connect(policy.GetOutputPort("stroke"), stroke_planner.GetInputPort("stroke"))
     builder.Connect(
         stroke_planner.GetOutputPort("stroke_executed"), policy.GetInputPort("stroke_executed")
+    )
+    builder.Connect(
+        stroke_planner.GetOutputPort("stroke_commit_time"),
+        policy.GetInputPort("stroke_commit_time"),
     )
     builder.Connect(
         plant.GetOutputPort("arm.position_measured"),

@@ -13,6 +13,12 @@ Ports:
 - output ``stroke_executed`` (vector, 10): the request of the plan committed last, with the
   action it executes (the nearest executable one where the request was re-planned); NaN before
   the first plan. A state output, for the policy to re-aim the stroke in force.
+- output ``stroke_commit_time`` (vector, 1, s): when the swing of the plan committed last
+  starts: its ``t_swing`` for a wind-up, else its hit time less the swing time the hit would
+  need (``planner_swing_time``). From then on the stroke is committed: a re-plan would have to
+  change a swing under way, which the arm can rarely do in the time left (the closed loop's
+  late re-aims were rejected as too late or left the RSI window), so the policy takes no new
+  decision whose plan would start after it. NaN before the first plan. A state output.
 
 Timing. The command written at tick t is held until the next tick, t + T (T = the control
 period), where the plant samples it (another discrete system reads the value from before its
@@ -63,6 +69,7 @@ from ttdrake.kinematics.planner import (
 )
 from ttdrake.kinematics.robot import NUM_JOINTS, Q_READY
 from ttdrake.kinematics.trajectory import JointState, JointTrajectory
+from ttdrake.kinematics.wind_up import planner_swing_time
 
 #: (full plans, hit screens) a fallback search may spend: about 40 ms when it finds nothing (a
 #: late refinement the arm can no longer make), well within the decision's budget when it does
@@ -97,6 +104,7 @@ class PlannerMemory:
     pending: tuple[float, JointTrajectory] | None = None  # (t_start, plan) not yet in force
     q_hit: np.ndarray | None = None  # rad, warm start for the next IK
     last_reason: str = ""  # "" after a feasible plan, else why the last request was rejected
+    commit_time: float = float("nan")  # s, the swing start of the plan committed last
     plans: int = 0  # feasible plans made
     rejections: int = 0
     records: tuple[PlanRecord, ...] = ()  # since the last clear_records
@@ -145,6 +153,12 @@ class StrokePlannerSystem(LeafSystem):
             self._calc_executed,
             prerequisites_of_calc={self.abstract_state_ticket(self._memory)},
         )
+        self.DeclareVectorOutputPort(
+            "stroke_commit_time",
+            1,
+            lambda c, out: out.SetFromVector([self.memory(c).commit_time]),
+            prerequisites_of_calc={self.abstract_state_ticket(self._memory)},
+        )
         self.DeclarePeriodicUnrestrictedUpdateEvent(self._period, 0.0, self._update)
 
     @property
@@ -178,6 +192,13 @@ class StrokePlannerSystem(LeafSystem):
         """Forget the plan records (between balls); the trajectory in force stays."""
         memory = replace(self.memory(context), records=())
         context.get_mutable_abstract_state(int(self._memory)).set_value(memory)
+
+    def _commit_time(self, plan: StrokePlan) -> float:
+        """When the swing of a feasible ``plan`` starts (s, the clock): see the port."""
+        if plan.q_wind is not None:
+            return float(plan.t_swing)
+        swing_s = planner_swing_time(self._planner, plan.qd_hit)
+        return float(plan.t_hit - swing_s / self._planner.config.time_scale)
 
     def _plan(self, request: StrokeRequest, start: JointState, t_start: float, q_guess):
         if self._fallback:
@@ -232,6 +253,7 @@ class StrokePlannerSystem(LeafSystem):
                 memory.trajectory = plan.trajectory
                 memory.pending = None
             memory.q_hit = plan.q_hit
+            memory.commit_time = self._commit_time(plan)
             memory.last_reason = ""
             memory.plans += 1
         else:

@@ -80,3 +80,41 @@ def test_policy_runs_once_per_new_prediction_and_swaps_weights():
     after = policy.GetOutputPort("action").Eval(ctx)
     np.testing.assert_allclose(after, other.act(s3, goal_xy, explore=False), atol=1e-6)
     assert not np.allclose(after, agent.act(s3, goal_xy, explore=False), atol=1e-4)
+
+
+def test_a_later_decision_moves_the_action_in_force_by_at_most_the_limit():
+    """The ball's later decisions change its action by at most ``max_action_change``: the arm
+    is on its way to the first stroke's configuration. Without the limit the refined states'
+    actions differ by more (a different goal here forces it)."""
+    from ttdrake.systems.aprg_policy import DecisionRule
+
+    class MovingGoal(LeafSystem):
+        def __init__(self):
+            super().__init__()
+            self.DeclareVectorOutputPort("goal", 2, self._calc)
+
+        def _calc(self, context, out):
+            out.SetFromVector([2.0, 0.0] if context.get_time() < 0.05 else [2.6, 0.5])
+
+    limit = (0.01, 0.01, 0.05)
+    actions = {}
+    for name, rule in (
+        ("free", DecisionRule()),
+        ("limited", DecisionRule(max_action_change=limit)),
+    ):
+        builder = DiagramBuilder()
+        pred = builder.AddSystem(SteppedPrediction())
+        goal = builder.AddSystem(MovingGoal())
+        policy = builder.AddSystem(AprgPolicy(trained_agent(0), period=0.01, rule=rule))
+        builder.Connect(pred.get_output_port(), policy.GetInputPort("hit_prediction"))
+        builder.Connect(goal.get_output_port(), policy.GetInputPort("goal"))
+        sim = Simulator(builder.Build())
+        ctx = policy.GetMyContextFromRoot(sim.get_context())
+        sim.AdvanceTo(0.12)
+        actions[name] = np.array([d.action for d in policy.decisions(ctx)])
+    free, limited = actions["free"], actions["limited"]
+    assert len(free) == len(limited) == 3
+    np.testing.assert_allclose(limited[0], free[0])  # the first decision is the agent's own
+    assert np.any(np.abs(free[1:] - free[0]) > np.array(limit))  # the agent would move further
+    for k in (1, 2):
+        assert np.all(np.abs(limited[k] - limited[k - 1]) <= np.array(limit) + 1e-12)

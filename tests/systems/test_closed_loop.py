@@ -122,23 +122,31 @@ def test_decision_rule_waits_for_a_change_beyond_the_uncertainty():
     assert rule.worth_deciding(0.3, later, first, 0.2)
 
 
-def test_a_decision_takes_over_exactly_one_decision_delay_later(robot):
-    """A plan made at tick t takes over at t + L + D: the commands before follow the previous
-    plan (here: holding the ready pose), those from then on the new one, without a jump."""
-    latency, delay = 0.012, 0.04
-    request = StrokeRequest(
-        np.array([-0.2, 0.1, 0.3]), np.array([-5.0, 0.3, 0.5]), np.array([0.1, 0.15, 1.2]), 1.0
-    )
+REQUEST = StrokeRequest(
+    np.array([-0.2, 0.1, 0.3]), np.array([-5.0, 0.3, 0.5]), np.array([0.1, 0.15, 1.2]), 1.0
+)
+
+
+def _planner_on_a_constant_request(system: StrokePlannerSystem):
+    """(simulator, the system's context): ``system`` fed REQUEST, the arm measured at ready."""
     builder = DiagramBuilder()
-    system = builder.AddSystem(
-        StrokePlannerSystem(StrokePlanner(robot), command_latency_s=latency, decision_delay_s=delay)
-    )
-    stroke = builder.AddSystem(ConstantVectorSource(request.as_vector()))
+    builder.AddSystem(system)
+    stroke = builder.AddSystem(ConstantVectorSource(REQUEST.as_vector()))
     arm = builder.AddSystem(ConstantVectorSource(Q_READY))
     builder.Connect(stroke.get_output_port(), system.GetInputPort("stroke"))
     builder.Connect(arm.get_output_port(), system.GetInputPort("arm.position_measured"))
     sim = Simulator(builder.Build())
-    ctx = system.GetMyContextFromRoot(sim.get_context())
+    return sim, system.GetMyContextFromRoot(sim.get_context())
+
+
+def test_a_decision_takes_over_exactly_one_decision_delay_later(robot):
+    """A plan made at tick t takes over at t + L + D: the commands before follow the previous
+    plan (here: holding the ready pose), those from then on the new one, without a jump."""
+    latency, delay = 0.012, 0.04
+    system = StrokePlannerSystem(
+        StrokePlanner(robot), command_latency_s=latency, decision_delay_s=delay
+    )
+    sim, ctx = _planner_on_a_constant_request(system)
     commands = []
     for k in range(40):
         sim.AdvanceTo(k * 0.004)
@@ -168,3 +176,52 @@ def test_the_controller_models_the_world_it_is_in_unless_told_otherwise():
         ControllerConfig(model="rubber")
     with pytest.raises(ValueError, match="cameras"):
         SimPlantConfig(cameras="infrared")
+
+
+def test_decisions_stop_once_their_plan_would_start_in_the_committed_swing():
+    rule = DecisionRule(commit_lead_s=0.04)
+    # the ball's first decision at 0.2 s, its committed swing starting at 0.7 s
+    assert not rule.committed(0.5, 0.7, 0.2)  # its plan starts at 0.54 s: before the swing
+    assert rule.committed(0.66, 0.7, 0.2)  # at 0.70 s: the swing is under way
+    assert rule.committed(0.8, 0.7, 0.2)
+    assert not rule.committed(0.8, 0.1, 0.2)  # an earlier ball's stroke
+    assert not rule.committed(0.8, np.nan, 0.2)  # nothing planned yet
+    assert not DecisionRule().committed(0.8, 0.7, 0.2)  # the rule off
+    with pytest.raises(ValueError, match="commit_lead_s"):
+        DecisionRule(commit_lead_s=-0.01)
+
+
+def test_the_planner_reports_when_the_committed_swing_starts(robot):
+    """A wind-up plan's commit time is its swing start; a single segment's the hit time less the
+    swing the hit would need; NaN before the first plan."""
+    from ttdrake.kinematics.planner import PlannerConfig
+    from ttdrake.kinematics.wind_up import planner_swing_time
+
+    for wind_up in (True, False):
+        planner = StrokePlanner(robot, PlannerConfig(wind_up=wind_up))
+        system = StrokePlannerSystem(planner)
+        sim, ctx = _planner_on_a_constant_request(system)
+        port = system.GetOutputPort("stroke_commit_time")
+        assert np.isnan(port.Eval(ctx)[0])
+        sim.AdvanceTo(0.008)
+        plan = system.memory(ctx).records[0].plan
+        commit = port.Eval(ctx)[0]
+        swing = planner_swing_time(planner, plan.qd_hit)
+        assert commit == pytest.approx(plan.t_hit - swing, abs=1e-6)
+        if wind_up:
+            assert plan.q_wind is not None and commit == pytest.approx(plan.t_swing, abs=1e-9)
+        else:
+            assert plan.q_wind is None
+        assert 0.15 <= plan.t_hit - commit < 0.5  # s: a swing's length
+
+
+def test_absolute_change_thresholds_ignore_the_prediction_std():
+    """With thresholds, a moved estimate is acted on by how much it moved, whatever its std: an
+    honest filter's 5 cm std must not hold back a 2 cm move of the hit."""
+    rule = DecisionRule(change_threshold=(0.004, 0.012, 0.12), change_sigma=4.0)
+    first = _prediction(1.0, 0.10, sigma_p=0.05)
+    assert rule.worth_deciding(0.3, _prediction(1.0, 0.12, sigma_p=0.05), first, 0.2)
+    assert not rule.worth_deciding(0.3, _prediction(1.0, 0.11, sigma_p=0.05), first, 0.2)
+    assert rule.worth_deciding(0.3, _prediction(1.005, 0.10, sigma_p=0.05), first, 0.2)
+    by_sigma = DecisionRule(change_sigma=4.0)  # 4 x 5 cm: the 2 cm move is ignored
+    assert not by_sigma.worth_deciding(0.3, _prediction(1.0, 0.12, sigma_p=0.05), first, 0.2)

@@ -77,10 +77,12 @@ def test_the_trace_agrees_with_the_log(run_dir):
     q_plan = np.array([np.interp(t_hit, trace["arm_t"], trace["plan_q"][:, j]) for j in range(6)])
     assert np.abs(q_plan - q_hit).max() < 0.01  # rad
     np.testing.assert_allclose(trace["plan_p_hit"][-1], p_plan)
-    # the true ball at the planned hit time is where the executed decision predicted it
+    # the true ball at the planned hit time is where the executed decision predicted it, within
+    # a prediction's error: that decision comes before the swing starts, 0.3-0.4 s before the
+    # hit (the controller's commit_at_swing; the closed loop's median is 13 mm)
     ball = trace["ball_p"].astype(float)
     p_ball = np.array([np.interp(t_hit, trace["arm_t"], ball[:, j]) for j in range(3)])
-    assert np.linalg.norm(p_ball - np.asarray(result.observed_state[:3])) < 0.02  # m
+    assert np.linalg.norm(p_ball - np.asarray(result.observed_state[:3])) < 0.03  # m
     assert result.hit and np.isfinite(result.goal_error)
 
 

@@ -35,13 +35,29 @@ class ControllerConfig:
     planner: PlannerConfig = field(default_factory=PlannerConfig)  #: the stroke planner
     goal: list[float] = field(default_factory=lambda: [2.0, 0.0])  #: landing point (m), x_T y_T
     decision_delay_s: float = 0.03  #: the decision worker's budget for act() + plan (s)
-    change_sigma: float = 2.0  #: decide again when the prediction moved by this many sigma
+    #: decide again when the prediction moved by this many sigma (used without
+    #: ``change_threshold``)
+    change_sigma: float = 4.0
+    #: decide again when the hit time, a hit position or a hit velocity component moved by more
+    #: than these (s, m, m/s); None: ``change_sigma`` of the prediction's std. The moves that
+    #: change the stroke: 2 x SIGMA_FLOOR gave 13.6 decisions per ball in the closed loop, a
+    #: re-plan every 30-40 ms that lost the wind-up; with the EKF's honest noise its velocity
+    #: moves by tenths of a m/s between frames, which change the action little
+    change_threshold: list[float] | None = field(default_factory=lambda: [0.006, 0.02, 0.5])
     #: a decision this close to the hit keeps the action and re-aims the stroke (s)
-    hold_action_s: float = 0.25
+    hold_action_s: float = 0.4
     #: no new decision this close to the predicted hit (s); None: the command latency plus the
     #: decision delay plus STOP_MARGIN_S, so that the last plan still has time to act
     stop_before_hit_s: float | None = None
     fallback: bool = True  #: re-plan a rejected request at the nearest executable action
+    #: no new decision whose plan would start after the committed stroke's swing has begun
+    #: (``AprgPolicy``'s ``stroke_commit_time``); False: decide until ``stop_before_hit_s``
+    commit_at_swing: bool = True
+    #: a later decision about a ball changes the action in force by at most this much (alpha
+    #: rad, beta rad, speed m/s; None: any change): the arm is on its way to that stroke's hit
+    #: configuration, and a new decision's far action (the post-optimisation's starts can pick
+    #: another optimum for a slightly moved state) needed another, too late
+    max_action_change: list[float] | None = field(default_factory=lambda: [0.05, 0.05, 0.15])
     explore: bool = True  #: the agent's warm-up and exploration noise (learning)
     seed: int = 0  #: the policy's exploration draws
 
@@ -55,6 +71,22 @@ class ControllerConfig:
         for name in ("change_sigma", "hold_action_s"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0.0):
                 raise ValueError(f"{name} must be finite and >= 0, got {getattr(self, name)}")
+        if self.change_threshold is not None:
+            self.change_threshold = [float(v) for v in self.change_threshold]
+            change = np.asarray(self.change_threshold)
+            if change.shape != (3,) or not np.all(np.isfinite(change) & (change > 0.0)):
+                raise ValueError(
+                    "change_threshold must be None or 3 values > 0 (s, m, m/s), got "
+                    f"{self.change_threshold}"
+                )
+        if self.max_action_change is not None:
+            self.max_action_change = [float(v) for v in self.max_action_change]
+            change = np.asarray(self.max_action_change)
+            if change.shape != (3,) or not np.all(np.isfinite(change) & (change >= 0.0)):
+                raise ValueError(
+                    "max_action_change must be None or 3 values >= 0 (alpha rad, beta rad, "
+                    f"speed m/s), got {self.max_action_change}"
+                )
         stop = self.stop_before_hit_s
         if stop is not None and not (np.isfinite(stop) and stop >= 0.0):
             raise ValueError(f"stop_before_hit_s must be None or >= 0 s, got {stop}")

@@ -96,6 +96,17 @@ def swing_time(
     return float(max(minimum_s, float(np.max(t)) + margin_s))
 
 
+def planner_swing_time(planner: StrokePlanner, qd_hit: np.ndarray) -> float:
+    """T_swing (s, nominal clock) of a stroke to the hit velocity ``qd_hit`` (rad/s) with a
+    planner's backend limits and settings: the swing ``wind_up_stroke`` plans, and the time
+    before the hit from which a stroke is committed (a re-plan after its start would have to
+    change a swing under way)."""
+    backend, config = planner.backend, planner.config
+    qdd = np.asarray(backend.qdd_max, float)
+    qddd = getattr(backend, "qddd_max", QDDD_MAX)  # (KTO bounds no jerk: the robot's)
+    return swing_time(qd_hit, qdd, qddd, config.swing_margin_s, config.swing_min_s)
+
+
 def swing_distance_range(
     qd_hit: np.ndarray, swing_s: float, qdd: np.ndarray, qd_max: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -231,8 +242,7 @@ def wind_up_stroke(
     window, then ``wind_up_segments`` (whose errors it raises)."""
     backend, config = planner.backend, planner.config
     qdd = np.asarray(backend.qdd_max, float)
-    qddd = getattr(backend, "qddd_max", QDDD_MAX)  # (KTO bounds no jerk: the robot's)
-    swing_s = swing_time(qd_hit, qdd, qddd, config.swing_margin_s, config.swing_min_s)
+    swing_s = planner_swing_time(planner, qd_hit)
     margin = np.deg2rad(WIND_UP_MARGIN_DEG)
     lo, hi = Q_MIN + margin, Q_MAX - margin
     if planner.rsi_start is not None:
@@ -287,6 +297,7 @@ def segments_to_hit(
 __all__ = [
     "WIND_UP_MARGIN_DEG",
     "check_swing_settings",
+    "planner_swing_time",
     "segments_to_hit",
     "stopping_point",
     "swing_distance_range",

@@ -16,7 +16,9 @@ robot:
   speed_scale: 1.0  # (0, 1]; 0.1 for first runs on the robot
 controller:
   decision_delay_s: 0.03  # s, the decision worker's budget for act() + plan
-  change_sigma: 2.0  # decide again when the prediction moved by this many sigma
+  change_sigma: 4.0  # decide again when the prediction moved by this many sigma
+  hold_action_s: 0.4  # s, from here to the hit a decision only re-aims the stroke in force
+  commit_at_swing: true  # no decision whose plan would start in the committed swing
   planner:
     wind_up: true  # wind up at rest, hold, then a fixed-length swing to the hit
     check_collisions: true  # Drake collision queries on every command sample
