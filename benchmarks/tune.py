@@ -4,8 +4,10 @@ Run from the repository root. The study lives in ``--storage`` (default: SQLite 
 benchmarks/results/optuna.db; any Optuna database URL works) under ``--study-name`` (default
 ``ttdrake-<method>-serve-paper-200ep``) and resumes where it stopped (``load_if_exists``).
 Several processes, on one machine or several sharing a database, may run the same study at
-once: give each a different ``--worker`` so their samplers differ. ``--trials`` counts the
-trials this process runs; ``--timeout`` (s) stops it early after the trial in progress.
+once: give each a different ``--worker`` so their samplers differ. A killed worker's trial is
+marked failed after 3 minutes without its heartbeat; on a server database (``postgresql://...``)
+it is then re-queued with the same parameters for another worker (at most twice). ``--trials``
+counts the trials this process runs; ``--timeout`` (s) stops it early after the trial in progress.
 ``--until-complete N`` runs until the study holds N completed trials (all workers together).
 ``--prune`` stops a trial after a seed when its running mean is worse than the median of earlier
 trials' (optuna MedianPruner); completed trials are still full five-seed scores.

@@ -357,11 +357,26 @@ def make_objective(
     return objective
 
 
-def open_storage(storage: str) -> optuna.storages.BaseStorage | str:
+HEARTBEAT_INTERVAL = 60  # s between a running trial's heartbeats in a database storage
+GRACE_PERIOD = 180  # s without a heartbeat after which a running trial is failed
+MAX_RETRY = 2  # re-runs of a trial whose worker died (server databases; a third death ends it)
+
+
+def open_storage(
+    storage: str,
+    heartbeat_interval: int = HEARTBEAT_INTERVAL,
+    grace_period: int = GRACE_PERIOD,
+    max_retry: int | None = MAX_RETRY,
+) -> optuna.storages.BaseStorage | str:
     """The Optuna storage for a URL; SQLite gets a long lock timeout for several workers.
 
-    Database storages get a heartbeat: a trial of a killed worker is marked FAIL after 3 minutes
-    instead of staying RUNNING.
+    Database storages get a heartbeat: the trial of a killed worker is marked FAIL once
+    ``grace_period`` (s) passes without one, by the next worker that starts a trial, instead of
+    staying RUNNING. A server database (PostgreSQL, MySQL: several machines share the study)
+    also re-queues that trial, with the same parameters, for any worker to run, at most
+    ``max_retry`` times (``None``: always); the retry names the original in its system attributes
+    (``optuna.storages.RetryHeartbeatStaleTrialCallback.retried_trial_number``). SQLite keeps
+    today's behaviour: the dead trial is failed and not retried.
     """
     if storage.startswith("sqlite:"):
         path = storage.removeprefix("sqlite:///")
@@ -370,11 +385,18 @@ def open_storage(storage: str) -> optuna.storages.BaseStorage | str:
         return optuna.storages.RDBStorage(
             storage,
             engine_kwargs={"connect_args": {"timeout": 120}},
-            heartbeat_interval=60,
-            grace_period=180,
+            heartbeat_interval=heartbeat_interval,
+            grace_period=grace_period,
         )
     if "://" in storage:
-        return optuna.storages.RDBStorage(storage, heartbeat_interval=60, grace_period=180)
+        return optuna.storages.RDBStorage(
+            storage,
+            heartbeat_interval=heartbeat_interval,
+            grace_period=grace_period,
+            heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(
+                max_retry=max_retry
+            ),
+        )
     return storage
 
 
@@ -382,9 +404,14 @@ PRUNER_TEXT = "MedianPruner(n_startup_trials=2, n_warmup_steps=0) on the running
 
 
 def load_study(
-    method: str, storage: str, study_name: str | None = None, sampler_seed: int = 0
+    method: str,
+    storage: str | optuna.storages.BaseStorage,
+    study_name: str | None = None,
+    sampler_seed: int = 0,
 ) -> optuna.Study:
     """Create or resume the method's study (``load_if_exists``); TPE with a seeded sampler.
+
+    ``storage``: a URL (opened by ``open_storage``) or an opened storage.
 
     The study carries a MedianPruner (used only by objectives made with ``prune=True``). An
     empty study gets the method's defaults enqueued as its first trial.
@@ -393,7 +420,7 @@ def load_study(
     sampler = optuna.samplers.TPESampler(seed=sampler_seed, n_startup_trials=8)
     study = optuna.create_study(
         study_name=name,
-        storage=open_storage(storage),
+        storage=open_storage(storage) if isinstance(storage, str) else storage,
         direction="minimize",
         sampler=sampler,
         pruner=optuna.pruners.MedianPruner(n_startup_trials=2, n_warmup_steps=0),
