@@ -2,8 +2,9 @@
 
 ``python benchmarks/robustness.py`` (from the repository root) runs the ``ttdrake learn``
 learning run (one-step env, 200 balls, ``AprgConfig`` defaults; the agent seeded by the seed,
-the balls by seed + 1000, exactly as the command does) on the seeds 1000-1029, which are neither
-the evaluation seeds (100-104) nor the tuning seeds (0-4), for four configurations:
+the balls by seed + ``ttdrake.learning.loop.BALL_SEED_OFFSET``, exactly as the command does) on
+the seeds 1000-1029, which are neither the evaluation seeds (100-104) nor the tuning seeds
+(0-4), for four configurations:
 
 - ``serve/paper/prior``: the ``ttdrake learn`` default (model-prior critic, paper bounces);
 - ``serve/paper/paper_critic``: the paper's critic (``--paper-critic``);
@@ -60,10 +61,9 @@ def one_run(name: str, seed: int, episodes: int) -> dict:
     """One ``ttdrake learn`` run (its defaults, no recording, no files) -> its figures."""
     import torch
 
-    from ttdrake.cli.learn import collapse_warning
     from ttdrake.learning.aprg import AprgAgent, AprgConfig
     from ttdrake.learning.env import EnvConfig, make_problem
-    from ttdrake.learning.loop import run_learning
+    from ttdrake.learning.loop import BALL_SEED_OFFSET, collapsed, run_learning
 
     torch.set_num_threads(1)
     torch.use_deterministic_algorithms(True)
@@ -73,11 +73,12 @@ def one_run(name: str, seed: int, episodes: int) -> dict:
     warnings = []
 
     def progress(i: int, hist) -> None:
-        if collapse_warning(hist, config.warmup):
+        if collapsed(hist.returned, config.warmup):
             warnings.append(i + 1)
 
     start = time.perf_counter()
-    hist = run_learning(problem, AprgAgent(config), episodes, seed=seed + 1000, progress=progress)
+    agent = AprgAgent(config)
+    hist = run_learning(problem, agent, episodes, seed=seed + BALL_SEED_OFFSET, progress=progress)
     last = hist.last(min(LAST, episodes))
     return {
         "config": name,

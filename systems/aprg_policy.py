@@ -123,18 +123,18 @@ class DecisionRule:
             return True  # the first prediction of a ball
         if t - t_last < self.min_interval_s - 1e-9:
             return False
+        # how far the hit time, position (3) and velocity (3) moved
+        moved = np.abs(np.concatenate([[pred[1] - last[1]], pred[2:8] - last[2:8]]))
         if self.change_threshold is not None:
             tt, tp, tv = self.change_threshold
-            change = np.abs(np.concatenate([[pred[1] - last[1]], pred[2:8] - last[2:8]]))
-            return bool(np.any(change > np.array([tt, tp, tp, tp, tv, tv, tv])))
+            return bool(np.any(moved > np.array([tt, tp, tp, tp, tv, tv, tv])))
         if self.change_sigma == 0.0:
             return True
         ft, fp, fv = self.sigma_floor
         sigma = np.concatenate(
             [[max(pred[11], ft)], np.maximum(pred[12:15], fp), np.maximum(pred[15:18], fv)]
         )
-        change = np.abs(np.concatenate([[pred[1] - last[1]], pred[2:8] - last[2:8]])) / sigma
-        return bool(np.any(change > self.change_sigma))
+        return bool(np.any(moved / sigma > self.change_sigma))
 
 
 @dataclass(frozen=True)
@@ -230,27 +230,30 @@ class AprgPolicy(LeafSystem):
         """The decisions since the last ``clear_decisions``, oldest first."""
         return context.get_abstract_state(self._log).get_value()
 
+    def _executed_for_ball(self, context: Context, last: Decision) -> np.ndarray | None:
+        """The planner's committed stroke (10) where it is for the ball of decision ``last``
+        (its hit time within 0.1 s), else None."""
+        if not self._executed.HasValue(context):
+            return None
+        x = np.asarray(self._executed.Eval(context), dtype=float)
+        if np.all(np.isfinite(x)) and abs(x[9] - last.prediction[1]) < 0.1:
+            return x
+        return None
+
     def _action_in_force(self, context: Context, last: Decision) -> np.ndarray:
         """The action of the stroke the arm is executing: the planner's (it may have re-planned
         the request at the nearest executable action) where it is for this ball, else the
         last decision's."""
-        if self._executed.HasValue(context):
-            x = np.asarray(self._executed.Eval(context), dtype=float)
-            if np.all(np.isfinite(x)) and abs(x[9] - last.prediction[1]) < 0.1:
-                return x[6:9].copy()
-        return last.action.copy()
+        x = self._executed_for_ball(context, last)
+        return x[6:9].copy() if x is not None else last.action.copy()
 
     def _within_reach(self, context: Context, last: Decision, action: np.ndarray) -> np.ndarray:
         """``action`` with its racket speed capped at the speed the planner could execute for
         this ball, where it had to lower the speed it was asked for (the arm cannot reach the
         hit in time faster): a refinement then asks for a stroke the arm can make instead of
         another search for one."""
-        if not self._executed.HasValue(context):
-            return action
-        x = np.asarray(self._executed.Eval(context), dtype=float)
-        if not np.all(np.isfinite(x)) or abs(x[9] - last.prediction[1]) >= 0.1:
-            return action
-        if x[8] < last.action[2] - 1e-9:
+        x = self._executed_for_ball(context, last)
+        if x is not None and x[8] < last.action[2] - 1e-9:
             action = np.array(action, dtype=float)
             action[2] = min(action[2], x[8])
         return action

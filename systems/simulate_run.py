@@ -37,6 +37,7 @@ from pydrake.geometry import Meshcat
 
 from ttdrake.kinematics.robot import build_robot_model
 from ttdrake.learning.aprg import AprgAgent, AprgConfig
+from ttdrake.learning.loop import collapsed
 from ttdrake.learning.tuning import aprg_config, tuned_config
 from ttdrake.scenarios import make_scenario
 from ttdrake.systems.closed_loop import ScenarioBalls, build_simulated_loop
@@ -112,7 +113,6 @@ def progress_line(
     """One line about the ball just played and the last RUNNING_MEAN balls; with the agent's
     ``warmup``, the collapse warning of ``ttdrake learn`` (``ttdrake.learning.loop.collapsed``)
     where, after the warm-up, fewer than half of the last 10 balls were returned."""
-    from ttdrake.learning.loop import collapsed
 
     r, last = results[-1], list(results)[-RUNNING_MEAN:]
     done = len(results)

@@ -100,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
 
     from ttdrake.config.scenario import dump_scenario
     from ttdrake.learning.env import make_problem
-    from ttdrake.learning.loop import run_learning
+    from ttdrake.learning.loop import BALL_SEED_OFFSET, run_learning
     from ttdrake.learning.run_log import RunLog, RunLogError, write_atomic, write_text_atomic
 
     torch.set_num_threads(1)
@@ -116,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     # What a resumed run must share with the run it continues (checked before anything is
     # written): the world, the agent's config and the balls' seed.
-    seed = args.seed + 1000
+    seed = args.seed + BALL_SEED_OFFSET
     world, agent_config = dataclasses.asdict(env_config), dataclasses.asdict(config)
     identity = {"command": "learn", "world": world, "agent": agent_config, "seed": seed}
     try:

@@ -25,6 +25,18 @@ STOP_MARGIN_S = 0.13
 SIGMA_FLOOR = (1e-3, 3e-3, 0.03)
 
 
+def _optional_triple(name: str, values, bound: str, strict: bool = False) -> list[float] | None:
+    """``values`` as 3 floats, each finite and > 0 (``strict``) or >= 0, or None; else a
+    ValueError naming the field and ``bound`` (the rule and the units)."""
+    if values is None:
+        return None
+    out = [float(v) for v in values]
+    v = np.asarray(out)
+    if v.shape != (3,) or not np.all(np.isfinite(v) & ((v > 0.0) if strict else (v >= 0.0))):
+        raise ValueError(f"{name} must be None or 3 values {bound}, got {out}")
+    return out
+
+
 @dataclass
 class ControllerConfig:
     """The controller's models of the world and its timing (SI units)."""
@@ -71,22 +83,12 @@ class ControllerConfig:
         for name in ("change_sigma", "hold_action_s"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0.0):
                 raise ValueError(f"{name} must be finite and >= 0, got {getattr(self, name)}")
-        if self.change_threshold is not None:
-            self.change_threshold = [float(v) for v in self.change_threshold]
-            change = np.asarray(self.change_threshold)
-            if change.shape != (3,) or not np.all(np.isfinite(change) & (change > 0.0)):
-                raise ValueError(
-                    "change_threshold must be None or 3 values > 0 (s, m, m/s), got "
-                    f"{self.change_threshold}"
-                )
-        if self.max_action_change is not None:
-            self.max_action_change = [float(v) for v in self.max_action_change]
-            change = np.asarray(self.max_action_change)
-            if change.shape != (3,) or not np.all(np.isfinite(change) & (change >= 0.0)):
-                raise ValueError(
-                    "max_action_change must be None or 3 values >= 0 (alpha rad, beta rad, "
-                    f"speed m/s), got {self.max_action_change}"
-                )
+        self.change_threshold = _optional_triple(
+            "change_threshold", self.change_threshold, "> 0 (s, m, m/s)", strict=True
+        )
+        self.max_action_change = _optional_triple(
+            "max_action_change", self.max_action_change, ">= 0 (alpha rad, beta rad, speed m/s)"
+        )
         stop = self.stop_before_hit_s
         if stop is not None and not (np.isfinite(stop) and stop >= 0.0):
             raise ValueError(f"stop_before_hit_s must be None or >= 0 s, got {stop}")

@@ -75,13 +75,21 @@ def _solve3(S, y):
 
 
 @njit(cache=True)
-def ekf_mahalanobis2(x, P, p_meas, cov, floor2):
-    """y^T S^-1 y of a position measurement (``BallEKF.mahalanobis2``)."""
+def _innovation(x, P, p_meas, cov, floor2):
+    """(S, y): the innovation covariance of a position measurement (3, 3; the measurement's
+    ``cov`` plus ``floor2`` on the diagonal) and the innovation p_meas - p (3,)."""
     S = P[:3, :3] + cov
     y = np.empty(3)
     for i in range(3):
         S[i, i] += floor2
         y[i] = p_meas[i] - x[i]
+    return S, y
+
+
+@njit(cache=True)
+def ekf_mahalanobis2(x, P, p_meas, cov, floor2):
+    """y^T S^-1 y of a position measurement (``BallEKF.mahalanobis2``)."""
+    S, y = _innovation(x, P, p_meas, cov, floor2)
     a = _solve3(S, y)
     return y[0] * a[0] + y[1] * a[1] + y[2] * a[2]
 
@@ -89,11 +97,7 @@ def ekf_mahalanobis2(x, P, p_meas, cov, floor2):
 @njit(cache=True)
 def ekf_update(x, P, p_meas, cov, floor2):
     """Position update in place (``BallEKF.update``); False (state untouched) if not finite."""
-    S = P[:3, :3] + cov
-    y = np.empty(3)
-    for i in range(3):
-        S[i, i] += floor2
-        y[i] = p_meas[i] - x[i]
+    S, y = _innovation(x, P, p_meas, cov, floor2)
     # K^T = S^-1 P[:3, :]: solve per column of P[:3, :]
     Kt = np.empty((3, 6))
     col = np.empty(3)

@@ -34,6 +34,9 @@ EPISODE_FIELDS = (
 )
 
 
+#: ``ttdrake learn`` draws its balls from (agent seed + this, episode): the balls and the
+#: agent's own draws come from different seeds
+BALL_SEED_OFFSET = 1000
 COLLAPSE_WINDOW = 10  #: balls over which the return rate is watched after the warm-up
 COLLAPSE_RETURN_RATE = 0.5  #: below this return rate a run is flagged as collapsed
 
