@@ -14,10 +14,18 @@ video brings them, and the source only says what the goal is.
 Loggers (Drake ``VectorLogSink``s, their data in the context, cleared every ball):
 ``ball.state_truth`` every 1 ms (simulation only; ground truth for evaluation), the arm's
 ``arm.position_measured`` every 4 ms, the estimator's ``ball_state`` every camera frame.
+
+Between balls, :meth:`ClosedLoop.snapshot` copies the diagram's whole state (its time, discrete
+and abstract states; every system is discrete, there is no continuous state) and
+:meth:`ClosedLoop.restore` puts it into a freshly built loop of the same configuration: with the
+agent's ``state_dict``, that is what ``ttdrake simulate --resume`` needs to go on with the next
+ball exactly as the uninterrupted run does (the random draws are keyed by the seed and the
+ball or the frame, not carried by generators outside the context).
 """
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -97,6 +105,51 @@ class ClosedLoop:
     @property
     def time(self) -> float:
         return self.context.get_time()
+
+    def snapshot(self) -> dict:
+        """The diagram's state now, as plain picklable values (``torch.save`` writes it):
+        ``{"time": s, "discrete": [arrays], "abstract": [values]}``. Take it between balls,
+        after :meth:`clear_logs` (the plan records and traces of the last ball are not state the
+        next ball reads, and they are most of the bytes)."""
+        ctx = self.context
+        abstract = ctx.get_state().get_abstract_state()
+        return {
+            "time": float(ctx.get_time()),
+            "discrete": [
+                ctx.get_discrete_state(i).get_value().copy()
+                for i in range(ctx.num_discrete_state_groups())
+            ],
+            "abstract": [
+                copy.deepcopy(abstract.get_value(i).get_value())
+                for i in range(ctx.num_abstract_states())
+            ],
+        }
+
+    def restore(self, snapshot: dict) -> None:
+        """Put a :meth:`snapshot` into this loop's context and re-initialise the simulator.
+        ValueError where it does not fit this diagram (another configuration's snapshot)."""
+        ctx = self.context
+        discrete, abstract = snapshot["discrete"], snapshot["abstract"]
+        sizes = [ctx.get_discrete_state(i).size() for i in range(ctx.num_discrete_state_groups())]
+        if [np.size(v) for v in discrete] != sizes or len(abstract) != ctx.num_abstract_states():
+            raise ValueError(
+                f"the snapshot (discrete sizes {[np.size(v) for v in discrete]}, "
+                f"{len(abstract)} abstract states) does not fit this diagram (discrete sizes "
+                f"{sizes}, {ctx.num_abstract_states()} abstract states)"
+            )
+        state = ctx.get_state().get_abstract_state()
+        for i, value in enumerate(abstract):
+            if type(value) is not type(state.get_value(i).get_value()):
+                raise ValueError(
+                    f"abstract state {i} of the snapshot is a {type(value).__name__}, this "
+                    f"diagram's a {type(state.get_value(i).get_value()).__name__}"
+                )
+        ctx.SetTime(float(snapshot["time"]))
+        for i, value in enumerate(discrete):
+            ctx.SetDiscreteState(i, np.asarray(value, dtype=float))
+        for i, value in enumerate(abstract):
+            ctx.SetAbstractState(i, copy.deepcopy(value))
+        self.simulator.Initialize()
 
     def clear_logs(self) -> None:
         """Empty the loggers, the controller's decision and plan logs and the CPU meter."""

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
@@ -88,6 +88,26 @@ class EpisodeResult:
 
     def to_json(self) -> dict:
         return asdict(self)
+
+    @classmethod
+    def from_json(cls, record: dict) -> EpisodeResult:
+        """Inverse of ``to_json`` (an episode log's line); ValueError on unknown fields."""
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(record) - names)
+        if unknown:
+            raise ValueError(f"not EpisodeResult fields: {unknown}")
+        return cls(**record)
+
+
+#: the fields measured on this machine's wall or thread clock: no two runs share them, so they
+#: are left out wherever two runs' logs are compared (a resumed run against an uninterrupted one)
+TIMING_FIELDS = (
+    "frame_cpu_ms",
+    "decision_cpu_ms",
+    "committed_decision_cpu_ms",
+    "wall_s",
+    "train_s",
+)
 
 
 # ---------------------------------------------------------------------------------- monitor
@@ -385,4 +405,4 @@ def run_episodes(
     return results
 
 
-__all__ = ["EpisodeResult", "monitor", "run_episode", "run_episodes"]
+__all__ = ["TIMING_FIELDS", "EpisodeResult", "monitor", "run_episode", "run_episodes"]

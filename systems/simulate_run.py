@@ -7,6 +7,8 @@ scenario with APRG learning between them (``run_episode``, the episode loop of
 
 - ``episodes.jsonl``: one :class:`EpisodeResult` per line (``to_json``), appended as each ball
   is played, flushed and fsynced, so a killed run keeps every ball it played;
+- ``checkpoint.pt``: the run's state after the last ball (the diagram's snapshot, the agent),
+  written atomically after its log line: ``resume`` goes on from there;
 - ``agent.pt``: the agent (weights, config, replay buffer; ``AprgAgent.load``);
 - ``learning_curve.png``: the true distance of each return to its goal (mm, log scale) and its
   running mean, misses and balls hit but not returned marked, the warm-up shaded;
@@ -26,10 +28,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +39,7 @@ from pydrake.geometry import Meshcat
 from ttdrake.kinematics.robot import build_robot_model
 from ttdrake.learning.aprg import AprgAgent, AprgConfig
 from ttdrake.learning.loop import collapsed
+from ttdrake.learning.run_log import CHECKPOINT_FILE, RunLog
 from ttdrake.learning.tuning import aprg_config, tuned_config
 from ttdrake.scenarios import make_scenario
 from ttdrake.systems.closed_loop import ScenarioBalls, build_simulated_loop
@@ -167,13 +169,6 @@ def plot_learning_curve(
     plt.close(fig)
 
 
-def _append_line(handle, record: dict) -> None:
-    """One JSON line, on disk before the next ball is played."""
-    handle.write(json.dumps(record) + "\n")
-    handle.flush()
-    os.fsync(handle.fileno())
-
-
 def _write_atomic(path: Path, text: str) -> None:
     tmp = path.with_suffix(path.suffix + ".tmp")
     tmp.write_text(text)
@@ -195,6 +190,8 @@ def run_simulation(
     live: bool = False,
     progress: Progress | None = None,
     traces: bool = True,
+    resume: bool = False,
+    identity: dict | None = None,
 ) -> SimulationRun:
     """Play ``episodes`` balls through the closed loop, learning online; write the files of
     the module docstring into ``out_dir``.
@@ -209,6 +206,14 @@ def run_simulation(
     where needed); ``live`` draws every ball there as it is played. ``progress`` is called
     after each ball with its result and all results so far. ``traces``: write each ball's
     trace for ``ttdrake replay``.
+
+    Kill-safe: each ball's log line is fsynced as it is played and then the run's state (the
+    diagram's :meth:`~ttdrake.systems.closed_loop.ClosedLoop.snapshot`, the agent's
+    ``state_dict``) is checkpointed atomically (``ttdrake.learning.run_log.RunLog``). With
+    ``resume``, a run killed in ``out_dir`` goes on with the ball after its checkpoint and plays
+    what the uninterrupted run would have (the same log lines but for ``TIMING_FIELDS``, the same
+    agent). ``identity`` (a JSON-like dict: whatever the run was built from) is stored with the
+    checkpoint and must match on resume (None: the arguments here that are plain values).
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
@@ -228,6 +233,18 @@ def run_simulation(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
+    if identity is None:
+        identity = {
+            "command": "simulate",
+            "scenario": scenario,
+            "world": plant_config.world,
+            "cameras": plant_config.cameras,
+            "plant_seed": plant_config.seed,
+            "seed": seed,
+            "gap_s": gap_s,
+            "agent": asdict(agent.config),
+            "controller": None if controller_config is None else asdict(controller_config),
+        }
 
     robot = build_robot_model()  # the racket tracking error and the collision query
     loop = build_simulated_loop(agent, plant_config, controller_config)
@@ -236,12 +253,34 @@ def run_simulation(
     if record or live:
         view = LoopMeshcat(loop, meshcat if meshcat is not None else Meshcat(), live=live)
 
-    results: list[EpisodeResult] = []
-    files = {"episodes": out / EPISODES_FILE}
+    files = {"episodes": out / EPISODES_FILE, "checkpoint": out / CHECKPOINT_FILE}
     if traces:
         files["traces"] = out / TRACES_DIR
-    with open(files["episodes"], "w") as log:
-        for i in range(episodes):
+    log = RunLog(out, log_name=EPISODES_FILE, checkpoint_name=CHECKPOINT_FILE)
+    point = log.start(resume, identity)
+    if point.next_episode > episodes:
+        log.close()
+        raise ValueError(
+            f"{out} holds a run of {point.next_episode} balls already, more than the {episodes} "
+            "asked for"
+        )
+    results = [EpisodeResult.from_json(r) for r in point.records]
+    spent = 0.0
+    if point.state is not None:
+        agent.load_state_dict(point.state["agent"])
+        loop.restore(point.state["loop"])
+        policy = loop.controller.policy
+        policy.set_agent(policy.GetMyMutableContextFromRoot(loop.context), agent)
+        spent = float(point.state["seconds"])
+    missed = [i + 1 for i in record if i < point.next_episode]
+    if missed:
+        print(
+            f"note: balls {missed} were played before the resume and are not in the recording "
+            f"(ttdrake replay {out} --episode K draws one from its trace)",
+            flush=True,
+        )
+    with log:
+        for i in range(point.next_episode, episodes):
             draw = balls.draw(i)
             if view is not None:
                 view.begin(i, draw.goal, record=i in record)
@@ -250,11 +289,18 @@ def run_simulation(
                 view.end(result)
             if traces:  # before the log line: every logged ball has its trace
                 write_trace(trace_path(out, i), episode_trace(loop, result))
-            _append_line(log, result.to_json())
+            log.append(result.to_json())
             results.append(result)
             if progress is not None:
                 progress(result, results)
             loop.simulator.AdvanceTo(loop.time + gap_s)
+            loop.clear_logs()  # what run_episode does first: the snapshot need not carry them
+            state = {
+                "loop": loop.snapshot(),
+                "agent": agent.state_dict(),
+                "seconds": spent + time.perf_counter() - t_start,
+            }
+            log.checkpoint(state, next_episode=i + 1)
 
     files["agent"] = out / AGENT_FILE
     tmp = out / (AGENT_FILE + ".tmp")
@@ -276,7 +322,8 @@ def run_simulation(
         "agent": "APRG, model-prior critic" if agent.config.critic_prior else "APRG",
         "warmup": agent.config.warmup,
         "recorded_episodes": [i + 1 for i in record],
-        "wall_time_s": time.perf_counter() - t_start,
+        "wall_time_s": spent + time.perf_counter() - t_start,
+        "resumed_after_ball": point.next_episode if resume else None,
         "files": {k: str(v) for k, v in files.items()},
     }
     files["summary"] = out / SUMMARY_FILE

@@ -1,14 +1,12 @@
 """Kill-safe learning: a run killed (kill -9) at random points and resumed ends bit for bit as
 the run that was never stopped, for ``ttdrake learn`` and for ``run_learning``."""
 
-import os
-import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import torch
+from kill_points import kill_at_random_points, log_lines
 
 from ttdrake.learning.aprg import AprgAgent, AprgConfig
 from ttdrake.learning.env import EnvConfig, make_problem
@@ -36,11 +34,6 @@ LEARN = [
 ]
 
 
-def lines(folder) -> int:
-    path = folder / "episodes.jsonl"
-    return path.read_bytes().count(b"\n") if path.exists() else 0
-
-
 def assert_same_agent(a: dict, b: dict) -> None:
     """Every tensor of the weights and the optimiser states, the buffer and the counters."""
     for net in ("critic", "actor"):
@@ -63,34 +56,11 @@ def test_ttdrake_learn_killed_at_random_points_resumes_to_the_uninterrupted_run(
     reference = subprocess.Popen(
         [*LEARN, "--out", str(ref)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
     )
+    # Four runs killed: at start-up, then 1 to 3 balls past the last kill (tests/kill_points.py).
     rng = np.random.default_rng(2021)
-    # Kill points: one while the first run starts up (nothing written yet), then each time
-    # 1 to 3 balls past the last kill's log, plus a random fraction of a ball (mid-episode,
-    # mid-line, mid-checkpoint: wherever it falls). A resumed run first cuts its log back to
-    # the checkpoint, so reaching the target means it logged a ball of its own.
-    startup_s = float(rng.uniform(0.5, 2.0))
-    steps = rng.integers(1, 4, 3)
-    delays = rng.uniform(0.0, 0.15, 3)
-    killed_at = [0]
-    for k in range(4):
-        proc = subprocess.Popen(
-            [*LEARN, "--out", str(run), "--resume"],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.PIPE,
-        )
-        if k == 0:
-            time.sleep(startup_s)
-        else:
-            deadline = time.monotonic() + 120.0
-            while lines(run) < killed_at[-1] + steps[k - 1] and proc.poll() is None:
-                assert time.monotonic() < deadline, "the run did not reach its kill point"
-                time.sleep(0.005)
-            time.sleep(delays[k - 1])
-        assert proc.poll() is None, proc.stderr.read().decode()  # still running: a real kill
-        os.kill(proc.pid, signal.SIGKILL)
-        assert proc.wait() == -signal.SIGKILL
-        proc.stderr.close()
-        killed_at.append(lines(run))
+    killed_at = kill_at_random_points(
+        [*LEARN, "--out", str(run), "--resume"], run, rng, kills=4, max_step=3, max_delay_s=0.15
+    )
     assert killed_at[-1] < BALLS  # every kill fell mid-run
     assert reference.wait(timeout=300) == 0, reference.stderr.read().decode()
     reference.stderr.close()
@@ -155,7 +125,7 @@ def test_resume_from_a_sparse_checkpoint_replays_the_lost_balls_exactly(tmp_path
         pass
     with open(run / "episodes.jsonl", "ab") as f:
         f.write(encode_record({"episode": 7, "goal_error": 0.5})[:20])
-    assert lines(run) == 7
+    assert log_lines(run) == 7
     played = []
     agent = AprgAgent(small_config())
     resumed = run_learning(

@@ -7,6 +7,10 @@ between them (``ttdrake.systems.simulate_run.run_simulation``). It prints one li
 and writes into ``--out``: ``episodes.jsonl`` (one line per ball, as it is played),
 ``agent.pt``, ``learning_curve.png``, ``summary.json`` and, unless ``--no-record``, the HTML
 recording (``--record``, default ``strokes.html``) of the balls ``--record-episodes`` names.
+Each ball is on disk as it is played (its log line fsynced, then the run's checkpoint
+``checkpoint.pt`` written atomically): ``--resume`` goes on with a killed run from the next ball
+and ends as the uninterrupted run would (balls recorded before the kill are not in the
+recording; ``ttdrake replay`` draws them from their traces).
 
 Without options it is the README's main command (``make demo``): the serve scenario in the
 paper's world (elastic bounces), 120 balls, seed 0 (the realistic world, ``--world realistic``,
@@ -76,6 +80,16 @@ def load_run_scenario(args: argparse.Namespace):
     return load_scenario(args.scenario_file, shorthand_overrides(args), defaults=defaults)
 
 
+def run_identity(scenario, gap_s: float) -> dict:
+    """What a resumed run must share with the run it continues: the resolved scenario but for
+    its number of balls (a resume may go on to more), and the gap between balls."""
+    import dataclasses
+
+    identity = dataclasses.asdict(scenario)
+    identity["learning"].pop("episodes", None)
+    return {"command": "simulate", "scenario": identity, "gap_s": gap_s}
+
+
 def run(args: argparse.Namespace) -> int:
     from ttdrake.config.loader import ConfigError
     from ttdrake.config.run_args import scenario_to_run_args
@@ -106,11 +120,24 @@ def run(args: argparse.Namespace) -> int:
 
     import torch
 
-    from ttdrake.systems.simulate_run import progress_line, run_simulation
+    from ttdrake.learning.run_log import RunLog, RunLogError
+    from ttdrake.systems.simulate_run import EPISODES_FILE, progress_line, run_simulation
 
     torch.set_num_threads(1)  # the diagram and the training share the cores
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    identity = run_identity(scenario, args.gap)
+    try:  # checked before anything is written: a folder of another run stays as it is
+        done = RunLog(out, log_name=EPISODES_FILE).check_resume(identity) if args.resume else 0
+    except RunLogError as exc:
+        print(f"ttdrake simulate: {exc}", file=sys.stderr)
+        return 2
+    if done > episodes:
+        print(
+            f"ttdrake simulate: {out} holds {done} balls already, more than --episodes {episodes}",
+            file=sys.stderr,
+        )
+        return 2
     dump_scenario(scenario, out / "config.yaml")  # the resolved configuration of this run
     record_path = None if args.no_record else out / args.record
     meshcat = None
@@ -126,6 +153,8 @@ def run(args: argparse.Namespace) -> int:
         f"writing to {out}/ (resolved configuration: config.yaml)",
         flush=True,
     )
+    if args.resume:
+        print(f"resuming after ball {done} (checkpoint in {out}/)", flush=True)
     if record:
         balls = ", ".join(str(i + 1) for i in record)
         live = "" if args.meshcat else " (Meshcat serves the recording only; --meshcat: live)"
@@ -146,6 +175,8 @@ def run(args: argparse.Namespace) -> int:
         meshcat=meshcat,
         live=args.meshcat,
         progress=progress,
+        resume=args.resume,
+        identity=identity,
         **run_args,
     )
     s = sim.summary
@@ -205,4 +236,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--meshcat", action="store_true", help="show every ball live in Meshcat (slower)"
     )
     p.add_argument("--every", type=int, default=1, help="a progress line every this many balls")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="go on with a run killed in --out: from the ball after its checkpoint, the same "
+        "balls and learning as without the kill (the same settings are checked)",
+    )
     p.set_defaults(func=run)

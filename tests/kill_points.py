@@ -1,0 +1,54 @@
+"""A test helper (not a test): kill -9 a command at random points of its episode log.
+
+``kill_at_random_points`` starts ``command`` (a run that takes ``--resume``, writing its
+``episodes.jsonl`` into ``run``) again and again and SIGKILLs it: once while it starts up
+(nothing written yet), then each time ``steps`` balls past the previous kill's log plus a delay
+(mid-episode, mid-line, mid-checkpoint: wherever it falls). A resumed run first cuts its log
+back to its checkpoint, so reaching the target means it logged a ball of its own. Returns the
+log's line count after each kill (0 first)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def log_lines(folder: Path) -> int:
+    path = folder / "episodes.jsonl"
+    return path.read_bytes().count(b"\n") if path.exists() else 0
+
+
+def kill_at_random_points(
+    command: list[str],
+    run: Path,
+    rng: np.random.Generator,
+    kills: int,
+    max_step: int,
+    max_delay_s: float,
+    timeout_s: float = 120.0,
+) -> list[int]:
+    startup_s = float(rng.uniform(0.5, 2.0))
+    steps = rng.integers(1, max_step + 1, kills - 1)
+    delays = rng.uniform(0.0, max_delay_s, kills - 1)
+    killed_at = [0]
+    for k in range(kills):
+        proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        if k == 0:
+            time.sleep(startup_s)
+        else:
+            deadline = time.monotonic() + timeout_s
+            while log_lines(run) < killed_at[-1] + steps[k - 1] and proc.poll() is None:
+                assert time.monotonic() < deadline, "the run did not reach its kill point"
+                time.sleep(0.005)
+            time.sleep(delays[k - 1])
+        assert proc.poll() is None, proc.stderr.read().decode()  # still running: a real kill
+        os.kill(proc.pid, signal.SIGKILL)
+        assert proc.wait() == -signal.SIGKILL
+        proc.stderr.close()
+        killed_at.append(log_lines(run))
+    return killed_at
