@@ -165,6 +165,7 @@ class RsiDriver:
         self._held = np.zeros(6)  #: the correction the controller holds, by our record (rad)
         self._sent = np.zeros(6)  #: the correction of the last reply (rad)
         self._q_measured = np.full(6, np.nan)
+        self._q_received = np.full(6, np.nan)  #: AIPos of the newest datagram admitted
         self._q_setpoint = np.full(6, np.nan)
         self._v_estimated = np.zeros(6)
         self._t_measured = -np.inf
@@ -274,6 +275,13 @@ class RsiDriver:
         """A snapshot of the latest measured and sent state."""
         with self._lock:
             return self._state_locked()
+
+    def received_pose(self) -> np.ndarray:
+        """AIPos (rad) of the newest datagram admitted, answered or not (NaN before the first):
+        in lock-step the first reply waits for the diagram's first command, and a session's
+        preamble checks the arm's pose before it builds the diagram."""
+        with self._lock:
+            return self._q_received.copy()
 
     def wait_for_time(self, t: float, timeout_s: float = 10.0) -> DriverState:
         """Block until a datagram with (virtual) time >= ``t`` - 1e-9 s has been answered and
@@ -495,6 +503,7 @@ class RsiDriver:
         msg = adm.msg
         t = adm.t
         fed = False  # lock-step: the diagram has produced the command this cycle needs
+        self._q_received = np.array(msg.q_actual, dtype=float)
         if cfg.lockstep:
             fed = self._await_command(t)
             t_wall = time.monotonic()

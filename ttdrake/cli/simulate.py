@@ -36,6 +36,7 @@ SHORTHANDS = {
     "cameras": ("plant.sim.cameras",),
     "episodes": ("learning.episodes",),
     "seed": ("learning.seed", "plant.sim.seed"),
+    "plant": ("plant.kind",),
 }
 
 
@@ -90,6 +91,72 @@ def run_identity(scenario, gap_s: float) -> dict:
     return {"command": "simulate", "scenario": identity, "gap_s": gap_s}
 
 
+def run_on_robot(args: argparse.Namespace, scenario, run_args: dict) -> int:
+    """``--plant hardware``: the same controller on the KR6 and the cameras, after the safety
+    preamble of ``ttdrake.systems.hardware_run`` (speed override, the ready-pose check, Ctrl-C
+    ramps to rest and sends Stop)."""
+    import torch
+
+    from ttdrake.config.scenario import dump_scenario
+    from ttdrake.hardware.camera_driver import CaptureSource, StereoCameraDriver
+    from ttdrake.hardware.rsi_driver import RsiDriver
+    from ttdrake.learning.aprg import AprgAgent
+    from ttdrake.systems.hardware_run import NoController, ReadyPoseError, run_hardware
+    from ttdrake.systems.simulate_run import progress_line
+
+    safety = run_args["safety"]
+    if safety.speed_override == 1.0 and not args.full_speed:
+        print(
+            "ttdrake simulate: robot.speed_scale is 1.0 (full speed) on the robot; first runs "
+            "use 0.1 (--set robot.speed_scale=0.1); pass --full-speed to play at full speed",
+            file=sys.stderr,
+        )
+        return 2
+    torch.set_num_threads(1)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    dump_scenario(scenario, out / "config.yaml")
+    rig = run_args["rig"]
+    try:
+        cameras = StereoCameraDriver(
+            CaptureSource(run_args["camera_left"], fps=rig.left.rate_hz),
+            CaptureSource(run_args["camera_right"], fps=rig.right.rate_hz),
+            trigger=run_args["trigger"],
+            rig=rig,
+        )
+    except OSError as exc:
+        print(f"ttdrake simulate: a camera did not open: {exc}", file=sys.stderr)
+        return 2
+    driver = RsiDriver(run_args["rsi_config"]).start()
+    episodes = run_args["episodes"]
+    t0 = time.perf_counter()
+
+    def progress(result, results) -> None:
+        if len(results) % args.every == 0 or len(results) == episodes:
+            print(progress_line(results, episodes, time.perf_counter() - t0), flush=True)
+
+    try:
+        session = run_hardware(
+            out,
+            episodes,
+            driver,
+            cameras,
+            run_args["hardware_plant_config"],
+            rig,
+            run_args["controller_config"],
+            AprgAgent(run_args["agent"]),
+            safety=safety,
+            say=lambda line: print(line, flush=True),
+            progress=progress,
+        )
+    except (NoController, ReadyPoseError) as exc:
+        print(f"ttdrake simulate: {exc}", file=sys.stderr)
+        return 2
+    played = len(session.results)
+    print(f"{played} balls played{' (stopped by Ctrl-C)' if session.interrupted else ''}; {out}/")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     from ttdrake.config.loader import ConfigError
     from ttdrake.config.run_args import scenario_to_run_args
@@ -101,13 +168,8 @@ def run(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         print(f"ttdrake simulate: {exc}", file=sys.stderr)
         return 2
-    if scenario.plant.kind != "sim":
-        print(
-            "ttdrake simulate: plant.kind 'hardware' is not wired into this command yet (the "
-            "same diagram runs on the RSI emulator in tests/systems/test_swap_to_hardware.py)",
-            file=sys.stderr,
-        )
-        return 2
+    if scenario.plant.kind == "hardware":
+        return run_on_robot(args, scenario, run_args)
     episodes, seed = scenario.learning.episodes, scenario.learning.seed
     numbers = args.record_episodes
     if numbers is None:  # the default, shortened for a short run
@@ -236,6 +298,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--meshcat", action="store_true", help="show every ball live in Meshcat (slower)"
     )
     p.add_argument("--every", type=int, default=1, help="a progress line every this many balls")
+    p.add_argument(
+        "--plant",
+        choices=["sim", "hardware"],
+        help="plant.kind: the simulated plant, or the KR6 over RSI and the cameras of "
+        "plant.hardware (after a safety preamble: speed override robot.speed_scale, the arm "
+        "at the ready pose, Ctrl-C ramps to rest and sends Stop)",
+    )
+    p.add_argument(
+        "--full-speed",
+        action="store_true",
+        help="with --plant hardware: allow robot.speed_scale 1.0 (refused without it)",
+    )
     p.add_argument(
         "--resume",
         action="store_true",

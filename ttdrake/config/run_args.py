@@ -32,7 +32,9 @@ def scenario_to_run_args(scenario: Scenario) -> dict[str, Any]:
 
     ``"hardware"``: ``rsi_config`` (``RsiDriverConfig``), ``hardware_plant_config``
     (``HardwarePlantConfig``), ``camera_left`` / ``camera_right`` (capture sources),
-    ``trigger``, ``rig``, ``controller_config``, ``agent``, ``scenario``, ``episodes``, ``seed``.
+    ``trigger``, ``rig``, ``safety`` (``SafetyConfig``: the session's speed override is
+    ``robot.speed_scale``), ``controller_config``, ``agent``, ``scenario``, ``episodes``,
+    ``seed``.
 
     ConfigError for what the closed loop cannot honour yet: a robot base other than
     ``kinematics.robot.X_TB`` (the plant and the planner weld the arm there) and a one-step
@@ -66,6 +68,7 @@ def scenario_to_run_args(scenario: Scenario) -> dict[str, Any]:
         return dict(plant_config=plant_config, **common)
     from ttdrake.hardware.plant import HardwarePlantConfig
     from ttdrake.hardware.rsi_driver import RsiDriverConfig
+    from ttdrake.systems.hardware_run import SafetyConfig
 
     hw = scenario.plant.hardware
     rsi = RsiDriverConfig(
@@ -83,6 +86,11 @@ def scenario_to_run_args(scenario: Scenario) -> dict[str, Any]:
         camera_right=hw.camera_right,
         trigger=hw.trigger,
         rig=rig,
+        safety=SafetyConfig(
+            speed_override=scenario.robot.speed_scale,
+            ready_tolerance_rad=float(np.deg2rad(hw.ready_tolerance_deg)),
+            connect_timeout_s=hw.connect_timeout_s,
+        ),
         **common,
     )
 

@@ -166,8 +166,16 @@ class HardwarePlantSection:
     camera_left: int | str = 0  # capture source: a device index, a video file or a stream URL
     camera_right: int | str = 1  # capture source of the right camera
     trigger: str = "software"  # "software": pair frames by time stamp; "hardware": one trigger
+    # s, how long a session waits for the controller's first RSI datagram (the KRL program's
+    # RSI_ON) before it gives up
+    connect_timeout_s: float = 10.0
+    # deg, per joint: a session starts only with the arm this close to robot.q_ready
+    ready_tolerance_deg: float = 1.0
 
     def __post_init__(self) -> None:
+        for name in ("connect_timeout_s", "ready_tolerance_deg"):
+            if not float(getattr(self, name)) > 0.0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if not 0 < self.rsi_port < 65536:
             raise ValueError(f"rsi_port must be a UDP port (1-65535), got {self.rsi_port}")
         if self.trigger not in TRIGGERS:
