@@ -13,6 +13,13 @@ the end is recorded with the figures.
 
     .venv/bin/python benchmarks/perception.py            # writes benchmarks/results/perception.json
     .venv/bin/python benchmarks/perception.py --sequences 2 --out /tmp/p.json   # quick look
+
+``--realistic-only`` runs the realistic mode instead (``perception_realistic``: a perturbed,
+calibrated rig, real-ball pixel noise, flights with model mismatch, at 150 and 25 fps) and
+writes its figures under the key "realistic" of the results file, the other keys unchanged:
+
+    .venv/bin/python benchmarks/perception.py --realistic-only             # --flights 100
+    .venv/bin/python benchmarks/perception.py --realistic-only --flights 4 --out /tmp/r.json
 """
 
 from __future__ import annotations
@@ -53,6 +60,10 @@ from ttdrake.physics.table import BALL_RADIUS  # noqa: E402
 from ttdrake.systems.camera_sim import HIDDEN, SceneRenderer  # noqa: E402
 
 PREDICTION_LEAD_S = 0.100  # s, the last prediction used is made at least this long before impact
+#: the recorded rallies of the realistic mode: ``../shared/data/gdm/rallies.json`` beside the repo
+DEFAULT_RALLIES = (
+    Path(__file__).resolve().parents[1].parent / "shared" / "data" / "gdm" / "rallies.json"
+)
 
 
 def _distractor_schedule(rng: np.random.Generator, n_frames: int) -> dict:
@@ -203,8 +214,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--out", type=Path, default=Path(__file__).parent / "results" / "perception.json"
     )
+    ap.add_argument(
+        "--realistic-only",
+        action="store_true",
+        help="run only the realistic mode and write it under 'realistic' of --out",
+    )
+    ap.add_argument("--flights", type=int, default=100, help="realistic mode: flights per rate")
+    ap.add_argument(
+        "--rallies", type=Path, default=DEFAULT_RALLIES, help="realistic mode: rallies.json"
+    )
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
+    if args.realistic_only:
+        return _realistic(args)
     rig = default_stereo_rig(args.width, args.height)
     renderer = SceneRenderer(rig)
     renderer.render({"ball": HIDDEN})  # warm-up
@@ -289,9 +311,34 @@ def main(argv: list[str] | None = None) -> int:
         "wall_time_s": round(time.time() - wall, 1),
         "per_sequence": [{k: v for k, v in s.items() if not isinstance(v, list)} for s in seqs],
     }
+    if args.out.is_file():  # the realistic mode's figures (--realistic-only) stay
+        old = json.loads(args.out.read_text())
+        if "realistic" in old:
+            result["realistic"] = old["realistic"]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2))
-    print(json.dumps({k: v for k, v in result.items() if k != "per_sequence"}, indent=2))
+    shown = {k: v for k, v in result.items() if k not in ("per_sequence", "realistic")}
+    print(json.dumps(shown, indent=2))
+    return 0
+
+
+def _realistic(args: argparse.Namespace) -> int:
+    """The realistic mode, written under "realistic" of ``args.out`` (read, update, replace
+    atomically, so the rendered mode's figures stay as they are)."""
+    from perception_realistic import run_realistic  # beside this script
+
+    realistic = run_realistic(
+        lead_s=PREDICTION_LEAD_S, flights=args.flights, seed=args.seed, rallies_path=args.rallies
+    )
+    result = json.loads(args.out.read_text()) if args.out.is_file() else {}
+    result["realistic"] = realistic
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = args.out.with_name(args.out.name + ".tmp")
+    tmp.write_text(json.dumps(result, indent=2))
+    os.replace(tmp, args.out)
+    for rate, figures in realistic.items():
+        shown = {k: v for k, v in figures.items() if k not in ("per_flight", "setup")}
+        print(rate, "fps:", json.dumps(shown, indent=2))
     return 0
 
 

@@ -25,7 +25,7 @@ from ttdrake.estimation.calibration import (
     find_corners,
     rig_from_calibration,
 )
-from ttdrake.estimation.camera_model import save_calibration
+from ttdrake.estimation.camera_model import StereoRig, save_calibration
 
 BOARD_THICKNESS = 0.006  # m, the rendered board's plate (its printed face is this far above z_T=0)
 
@@ -36,15 +36,20 @@ def board_pose_on_table(x: float, y: float, thickness: float = BOARD_THICKNESS):
     return R_TF, np.array([x, y, thickness])
 
 
-def simulate_images(out_dir: Path, n_views: int, board: Checkerboard, seed: int, xy) -> None:
-    """Render board views with the default rig (lens distortion applied) into out_dir."""
+def simulate_images(
+    out_dir: Path, n_views: int, board: Checkerboard, seed: int, xy, rig: StereoRig | None = None
+) -> None:
+    """Render board views (lens distortion applied) into out_dir, seen by ``rig``: the cameras
+    that really hang there, which the calibration must recover (default: the nominal
+    ``default_stereo_rig(640, 512)``; a benchmark passes a perturbed one)."""
     from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
     from ttdrake.estimation.camera_model import default_stereo_rig
     from ttdrake.estimation.image_effects import distortion_maps
     from ttdrake.systems.camera_sim import CheckerboardRenderer
 
-    rig = default_stereo_rig(640, 512)
+    if rig is None:
+        rig = default_stereo_rig(640, 512)
     renderer = CheckerboardRenderer(rig, board)
     maps = {c.name: distortion_maps(c, renderer.margins[c.name]) for c in rig.cameras}
     rng = np.random.default_rng(seed)
