@@ -10,7 +10,8 @@ What is simulated (every draw from the one seed):
   axis) and with the focal length scaled by up to ``RIG_FOCAL_SCALE``; they keep the nominal lens
   distortion, which the calibration must find. The tracker never sees this rig: it gets what the
   project's calibration tool (``ttdrake calibrate``'s library functions) recovers from
-  ``CALIBRATION_VIEWS`` checkerboard views and the board lying on the table, rendered (VTK) and
+  ``CALIBRATION_VIEWS`` checkerboard views and the board lying at its four places on the table
+  (``ttdrake calibrate``'s default), rendered (VTK) and
   distorted with the true rig, as ``benchmarks/closed_loop.py``'s ``calibrated_rig`` does with
   the nominal one. Its pixel noise and gates are ``TriangulationConfig.for_rig`` of that rig with
   the detector's measured error (here the pixel noise drawn below, as its 2-D RMS: what a user
@@ -67,10 +68,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ttdrake.cli.calibrate import calibrate_directory, simulate_images
-from ttdrake.estimation.calibration import Checkerboard
+from ttdrake.cli.calibrate import TABLE_PLACES, calibrate_directory, simulate_images
+from ttdrake.estimation.calibration import Checkerboard, triangulation_bias
 from ttdrake.estimation.camera_model import CameraModel, StereoRig, default_stereo_rig
-from ttdrake.estimation.detection import Detection
 from ttdrake.estimation.hit_prediction import HitPrediction, predict_hit
 from ttdrake.estimation.kernels import warm_up
 from ttdrake.estimation.tracker import BallTracker
@@ -88,7 +88,7 @@ RIG_SHIFT_M = 0.03  # m, largest shift of a true camera along each axis of T
 RIG_TURN_RAD = math.radians(1.0)  # rad, turn of a true camera (about a random axis)
 RIG_FOCAL_SCALE = 0.01  # largest relative change of a true camera's focal length
 CALIBRATION_VIEWS = 24  # board views, as closed_loop.calibrated_rig's `--simulate 24`
-BOARD_XY = (0.9, -0.25)  # m, the board on the table: `ttdrake calibrate --board-xy`'s default
+BOARD_XY = TABLE_PLACES  # m, the board's places on the table: `ttdrake calibrate`'s default
 PIXEL_NOISE_PX = 1.5  # px, per-axis std of a real ball's detected centre (1 to 2 px)
 MODEL_SCALE = (0.85, 1.15)  # range of the factors on the drag and on the Magnus constant
 SURFACE_OFFSET_M = 0.01  # m, largest offset of the real table surface from z_T = 0
@@ -177,22 +177,6 @@ def calibrate(true_rig: StereoRig, seed: int) -> tuple[StereoRig, dict]:
         "triangulation_bias_mm_p95": float(np.percentile(bias_mm, 95)),
     }
     return rig, report
-
-
-def triangulation_bias(true_rig: StereoRig, rig: StereoRig) -> np.ndarray:
-    """3-D errors (m) of ``rig`` triangulating the exact, distorted pixels of ``true_rig`` on a
-    grid over the flight volume (x_T -0.2 to 3 m, |y_T| <= 0.7 m, 0.05 to 0.6 m above the
-    table), with no gate."""
-    grid = np.meshgrid(np.linspace(-0.2, 3.0, 17), np.linspace(-0.7, 0.7, 8), [0.05, 0.3, 0.6])
-    points = np.stack([g.ravel() for g in grid], 1)
-    cfg = TriangulationConfig(max_reprojection_px=math.inf)
-    errors = []
-    for p in points:
-        uv = [cam.project(p) for cam in true_rig.cameras]
-        found = triangulate(rig, [Detection(*uv[0], 1.0, 1.0)], [Detection(*uv[1], 1.0, 1.0)], cfg)
-        if found:
-            errors.append(float(np.linalg.norm(found[0].p_TB - p)))
-    return np.array(errors)
 
 
 def _at_rate(rig: StereoRig, rate_hz: float) -> StereoRig:

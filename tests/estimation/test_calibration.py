@@ -10,6 +10,7 @@ import pytest
 pytest.importorskip("pydrake")
 
 from ttdrake.cli import calibrate as cli_calibrate  # noqa: E402
+from ttdrake.estimation.calibration import Checkerboard, triangulation_bias  # noqa: E402
 from ttdrake.estimation.camera_model import default_stereo_rig, load_calibration  # noqa: E402
 
 
@@ -43,3 +44,16 @@ def test_calibrate_command_recovers_known_rig(tmp_path):
     R_RL_est = rig.right.R_TC.T @ rig.left.R_TC
     R_RL_ref = true.right.R_TC.T @ true.left.R_TC
     assert _angle_deg(R_RL_est, R_RL_ref) < 0.5
+    # What the tracker feels: exact pixels of the true cameras triangulated with the
+    # calibration, over the flight volume (measured 2.7 mm median, 5.6 mm p95)
+    bias = triangulation_bias(true, rig)
+    assert np.median(bias) < 0.004 and np.percentile(bias, 95) < 0.010
+    # The boards at the table's four quarters against the first of them alone (the same
+    # images; one board, as the tool had before, left 4.5-7 mm median, up to 26 mm on a
+    # perturbed rig: benchmarks/perception.py --realistic-only)
+    board = Checkerboard()
+    places = cli_calibrate.table_places(args.board_xy)
+    assert len(places) == 4
+    alone, _ = cli_calibrate.calibrate_directory(tmp_path / "img", board, places[0], 150.0)
+    one = triangulation_bias(true, alone)
+    assert np.median(bias) < 0.5 * np.median(one)

@@ -4,10 +4,14 @@
     ttdrake calibrate IMAGES_DIR --simulate 24 --out calib.yaml   # render the images first
 
 IMAGES_DIR holds ``left_NN.png`` / ``right_NN.png`` pairs of the board held in view of both
-cameras, and ``table_left.png`` / ``table_right.png`` with the board lying flat, printed face
-up, on the table at ``--board-xy`` (its first inner corner, m in T; its x along +x_T, its y along
--y_T). The result (intrinsics, distortion, X_TC of both cameras) is written as YAML or JSON by
-the suffix of ``--out`` and read back with ``camera_model.load_calibration``.
+cameras, and ``table_left_KK.png`` / ``table_right_KK.png`` with the board lying flat, printed
+face up, on the table at the K-th place of ``--board-xy X Y [X Y ...]`` (its first inner corner,
+m in T; its x along +x_T, its y along -y_T; one place may be ``table_left.png`` /
+``table_right.png``). The cameras' pose in T is fitted to every table corner either camera
+found (``calibration.rig_pose_in_table``): the default places, one near each corner of the
+table, pin the orientation far better than one board in the middle. The result (intrinsics,
+distortion, X_TC of both cameras) is written as YAML or JSON by the suffix of ``--out`` and read
+back with ``camera_model.load_calibration``.
 """
 
 from __future__ import annotations
@@ -21,13 +25,31 @@ import numpy as np
 from ttdrake.estimation.calibration import (
     Checkerboard,
     calibrate_stereo,
-    camera_pose_in_table,
     find_corners,
     rig_from_calibration,
+    rig_pose_in_table,
 )
 from ttdrake.estimation.camera_model import StereoRig, save_calibration
 
 BOARD_THICKNESS = 0.006  # m, the rendered board's plate (its printed face is this far above z_T=0)
+#: (x, y) m in T of the board's first inner corner on the table, one place per quarter of the
+#: table (the board, 0.81 x 0.54 m with its border, stays on the table and off the net line)
+TABLE_PLACES = ((0.15, 0.65), (0.15, -0.2), (1.75, 0.65), (1.75, -0.2))
+
+
+def table_places(xy) -> list[tuple[float, float]]:
+    """``--board-xy`` values as (x, y) places: a flat list of pairs, or one pair."""
+    flat = [float(v) for v in np.ravel(xy)]
+    if not flat or len(flat) % 2:
+        raise ValueError(f"--board-xy needs X Y pairs, got {flat}")
+    return list(zip(flat[0::2], flat[1::2], strict=True))
+
+
+def _table_image(images: Path, side: str, k: int, places: int) -> Path:
+    path = images / f"table_{side}_{k:02d}.png"
+    if places == 1 and not path.exists():
+        path = images / f"table_{side}.png"  # the one-place name
+    return path
 
 
 def board_pose_on_table(x: float, y: float, thickness: float = BOARD_THICKNESS):
@@ -64,11 +86,12 @@ def simulate_images(
         for cam, side in zip(rig.cameras, ("left", "right"), strict=True):
             img = cv2.remap(imgs[cam.name], *maps[cam.name], cv2.INTER_LINEAR)
             cv2.imwrite(str(out_dir / f"{side}_{k:02d}.png"), img[:, :, ::-1])
-    R_TF, p_TF = board_pose_on_table(*xy)
-    imgs = renderer.render(RigidTransform(RotationMatrix(R_TF), p_TF))
-    for cam, side in zip(rig.cameras, ("left", "right"), strict=True):
-        img = cv2.remap(imgs[cam.name], *maps[cam.name], cv2.INTER_LINEAR)
-        cv2.imwrite(str(out_dir / f"table_{side}.png"), img[:, :, ::-1])
+    for k, place in enumerate(table_places(xy)):
+        R_TF, p_TF = board_pose_on_table(*place)
+        imgs = renderer.render(RigidTransform(RotationMatrix(R_TF), p_TF))
+        for cam, side in zip(rig.cameras, ("left", "right"), strict=True):
+            img = cv2.remap(imgs[cam.name], *maps[cam.name], cv2.INTER_LINEAR)
+            cv2.imwrite(str(out_dir / f"table_{side}_{k:02d}.png"), img[:, :, ::-1])
 
 
 def calibrate_directory(images: Path, board: Checkerboard, xy, rate_hz: float):
@@ -88,14 +111,19 @@ def calibrate_directory(images: Path, board: Checkerboard, xy, rate_hz: float):
     if size is None:
         raise SystemExit(f"no left_*.png / right_*.png pairs in {images}")
     calib = calibrate_stereo(cl, cr, board, size)
-    table_left = cv2.imread(str(images / "table_left.png"))
-    if table_left is None:
-        raise SystemExit(f"{images}/table_left.png is missing (board on the table)")
-    corners = find_corners(table_left[:, :, ::-1], board)
-    if corners is None:
-        raise SystemExit("the board on the table was not found in table_left.png")
-    R_TF, p_TF = board_pose_on_table(*xy)
-    X_TL = camera_pose_in_table(calib.K_left, calib.dist_left, corners, board, R_TF, p_TF)
+    places = table_places(xy)
+    views = []
+    for k, place in enumerate(places):
+        found = []
+        for side in ("left", "right"):
+            image = cv2.imread(str(_table_image(images, side, k, len(places))))
+            found.append(None if image is None else find_corners(image[:, :, ::-1], board))
+        views.append((*found, *board_pose_on_table(*place)))
+    if all(v[0] is None for v in views):
+        raise SystemExit(
+            f"no board on the table found in {images}/table_left_KK.png (places {places})"
+        )
+    X_TL = rig_pose_in_table(calib, views, board)
     return rig_from_calibration(calib, X_TL, rate_hz), calib
 
 
@@ -132,10 +160,11 @@ def register(subparsers) -> None:
     p.add_argument(
         "--board-xy",
         type=float,
-        nargs=2,
-        default=(0.9, -0.25),
-        metavar=("X", "Y"),
-        help="first inner corner of the board on the table (m, frame T)",
+        nargs="+",
+        default=[v for place in TABLE_PLACES for v in place],
+        metavar="X Y",
+        help="first inner corner of the board on the table (m, frame T), one X Y pair per "
+        "table_left_KK.png / table_right_KK.png (default: one place per quarter of the table)",
     )
     p.add_argument("--rate", type=float, default=150.0, help="camera frame rate (Hz)")
     p.add_argument("--simulate", type=int, default=0, help="render this many views first")

@@ -7,6 +7,14 @@
   right camera frame R (p_R = R_RL p_L + p_RL), which is OpenCV's (R, T).
 - :func:`camera_pose_in_table`: X_TC from a board lying at a known pose in T (a marker on the
   table), by ``cv2.solvePnP`` on its corners with the calibrated intrinsics.
+- :func:`rig_pose_in_table`: the stereo pair's pose in T from boards lying at several known poses
+  on the table, seen by either camera: one least-squares fit of X_TL to every corner's
+  reprojection in both cameras, the right camera held at the stereo extrinsics. Why: one board
+  (63 x 36 cm) seen from 2.8 m fixes the camera's orientation only to its corners' error over
+  the board's extent; 0.9-1.0 px on a board lying flat (seen at a grazing angle) gave 0.6-0.8
+  deg and 25-60 mm of camera position, 26.5 mm median error of a triangulated ball in T
+  (benchmarks/perception.py --realistic-only). Boards spread over the table, both cameras'
+  views and the stereo constraint shrink it (measured in that benchmark's ``calibration``).
 """
 
 from __future__ import annotations
@@ -123,6 +131,81 @@ def camera_pose_in_table(
     R_TC = R_TF @ R_CF.T
     p_TC = p_TF - R_TC @ p_CF
     return R_TC, p_TC
+
+
+def rig_pose_in_table(
+    calib: StereoCalibration,
+    views: list[tuple[np.ndarray | None, np.ndarray | None, np.ndarray, np.ndarray]],
+    board: Checkerboard,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(R_TL, p_TL) of the left camera from boards lying at known poses on the table.
+
+    ``views``: per placement (corners in the left image or None, corners in the right image or
+    None, R_TF, p_TF). Minimises the reprojection error of every corner found, in both cameras,
+    over X_TL, with the right camera at the stereo extrinsics (``calib.R_RL``, ``p_RL``); started
+    from ``cv2.solvePnP`` on the left camera's corners of all placements (points in T). Raises
+    ValueError without at least one placement seen by the left camera."""
+    from scipy.optimize import least_squares
+
+    obj_F = board.object_points().astype(np.float64)
+    left, right = [], []
+    for c_left, c_right, R_TF, p_TF in views:
+        p_T = obj_F @ np.asarray(R_TF, float).T + np.asarray(p_TF, float)
+        if c_left is not None:
+            left.append((p_T, np.asarray(c_left, float)))
+        if c_right is not None:
+            right.append((p_T, np.asarray(c_right, float)))
+    if not left:
+        raise ValueError("rig_pose_in_table needs a board on the table seen by the left camera")
+    P_left = np.concatenate([p for p, _ in left])
+    uv_left = np.concatenate([c for _, c in left])
+    ok, rvec, tvec = cv2.solvePnP(
+        P_left, uv_left, calib.K_left, calib.dist_left, flags=cv2.SOLVEPNP_ITERATIVE
+    )
+    if not ok:
+        raise RuntimeError("solvePnP failed on the boards on the table")
+    R_RL, p_RL = np.asarray(calib.R_RL, float), np.asarray(calib.p_RL, float).ravel()
+    P_right = np.concatenate([p for p, _ in right]) if right else np.zeros((0, 3))
+    uv_right = np.concatenate([c for _, c in right]) if right else np.zeros((0, 2))
+
+    def residuals(x: np.ndarray) -> np.ndarray:
+        rv, tv = x[:3], x[3:]
+        uv = cv2.projectPoints(P_left, rv, tv, calib.K_left, calib.dist_left)[0][:, 0]
+        out = [uv - uv_left]
+        if len(P_right):
+            R_LT, _ = cv2.Rodrigues(rv)
+            rv_r, _ = cv2.Rodrigues(R_RL @ R_LT)
+            tv_r = R_RL @ tv + p_RL
+            uv = cv2.projectPoints(P_right, rv_r, tv_r, calib.K_right, calib.dist_right)[0][:, 0]
+            out.append(uv - uv_right)
+        return np.concatenate(out).ravel()
+
+    fit = least_squares(residuals, np.concatenate([rvec.ravel(), tvec.ravel()]), method="lm")
+    R_LT, _ = cv2.Rodrigues(fit.x[:3])
+    R_TL = R_LT.T
+    p_TL = -R_TL @ fit.x[3:]
+    return R_TL, p_TL
+
+
+def triangulation_bias(true_rig: StereoRig, rig: StereoRig) -> np.ndarray:
+    """3-D errors (m) of ``rig`` (a calibration) triangulating the exact, distorted pixels of
+    ``true_rig`` (the cameras it was calibrated from) on a grid over the flight volume (x_T -0.2
+    to 3 m, |y_T| <= 0.7 m, 0.05 to 0.6 m above the table), with no gate: the error in T that
+    the calibration alone leaves, whatever its camera poses' own errors (a stereo pair can be
+    off together and still triangulate well)."""
+    from ttdrake.estimation.detection import Detection
+    from ttdrake.estimation.triangulation import TriangulationConfig, triangulate
+
+    grid = np.meshgrid(np.linspace(-0.2, 3.0, 17), np.linspace(-0.7, 0.7, 8), [0.05, 0.3, 0.6])
+    points = np.stack([g.ravel() for g in grid], 1)
+    cfg = TriangulationConfig(max_reprojection_px=np.inf)
+    errors = []
+    for p in points:
+        uv = [cam.project(p) for cam in true_rig.cameras]
+        found = triangulate(rig, [Detection(*uv[0], 1.0, 1.0)], [Detection(*uv[1], 1.0, 1.0)], cfg)
+        if found:
+            errors.append(float(np.linalg.norm(found[0].p_TB - p)))
+    return np.array(errors)
 
 
 def rig_from_calibration(
