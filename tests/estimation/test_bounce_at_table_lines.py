@@ -5,22 +5,24 @@ at 5 m/s and 150 fps, 20 cm at 25 fps) by the step's end. Whether it bounced mus
 the located contact point, as the physics engine does (the oracle here): a ball landing 1 cm
 inside a line bounces even when the step ends off the table, and one landing 1 cm outside does
 not even when the step ends over the table. Each case starts the step 2 % of a step before the
-contact, the worst phase. The copies are ``flight_fast.step_with_bounce`` (reference EKF, hit
-prediction), ``kernels.step_with_bounce`` (compiled EKF, hit prediction and search windows) and
-``ground_truth.simulate_flight`` (the perception tests' ground truth).
+contact, the worst phase. The copies are ``reference_flight.step_with_bounce`` (the tests'
+numpy references of the EKF and the hit prediction), ``kernels.step_with_bounce`` (compiled EKF,
+hit prediction and search windows) and ``ground_truth.simulate_flight`` (the perception tests'
+ground truth).
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+import reference_flight as rf
+from references import predict_hit_reference
 
-from ttdrake.estimation import flight_fast as ff
 from ttdrake.estimation import kernels as kn
 from ttdrake.estimation.camera_model import default_stereo_rig
 from ttdrake.estimation.ekf import BallEKF
 from ttdrake.estimation.ground_truth import simulate_flight
-from ttdrake.estimation.hit_prediction import predict_hit, predict_hit_reference
+from ttdrake.estimation.hit_prediction import predict_hit
 from ttdrake.estimation.triangulation import camera_rows
 from ttdrake.physics import engine
 from ttdrake.physics.bounce import REALISTIC
@@ -54,7 +56,7 @@ def _state_before(p_c: np.ndarray, v_c: np.ndarray, lead: float) -> tuple[np.nda
     backwards in 50 steps: the forward step then meets p_c to round-off)."""
     p, v = tuple(p_c), tuple(v_c)
     for _ in range(50):
-        p, v = ff.rk4(p, v, tuple(SPIN), -lead / 50, PARAMS)
+        p, v = rf.rk4(p, v, tuple(SPIN), -lead / 50, PARAMS)
     return np.array(p), np.array(v)
 
 
@@ -95,10 +97,10 @@ def test_engine_oracle_bounces_inside_the_lines_only(line, offset, dt):
 
 
 @pytest.mark.parametrize("line, offset, dt", CASES, ids=IDS)
-def test_flight_fast_step_decides_at_the_contact_point(line, offset, dt):
+def test_reference_flight_step_decides_at_the_contact_point(line, offset, dt):
     p, v, _ = _case(line, offset, dt)
     bounced, s_ref, t_c = _engine(p, v, dt)
-    p1, v1, w1, tau = ff.step_with_bounce(tuple(p), tuple(v), tuple(SPIN), dt, PARAMS, REALISTIC)
+    p1, v1, w1, tau = rf.step_with_bounce(tuple(p), tuple(v), tuple(SPIN), dt, PARAMS, REALISTIC)
     assert (tau is not None) == bounced
     if bounced:
         assert tau == pytest.approx(t_c, abs=1e-9)

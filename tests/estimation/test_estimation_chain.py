@@ -1,12 +1,13 @@
-"""Camera model, triangulation, flight kernels, spin fit, tracker and hit prediction (no rendering:
-detections are projections of ground-truth flights plus seeded pixel noise)."""
+"""Camera model, triangulation, the tests' float flight model (``reference_flight``), spin fit,
+tracker and hit prediction (no rendering: detections are projections of ground-truth flights plus
+seeded pixel noise)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+import reference_flight as rf
 
-from ttdrake.estimation import flight_fast as ff
 from ttdrake.estimation.camera_model import default_stereo_rig, load_calibration, save_calibration
 from ttdrake.estimation.detection import Detection
 from ttdrake.estimation.ground_truth import sample_incoming
@@ -65,11 +66,11 @@ def test_triangulation_exact_and_gate_rejects_mismatch():
     assert all(pt.reprojection_px < 1e-5 for pt in pts)
 
 
-def test_fast_rk4_matches_flight_reference():
+def test_reference_flight_rk4_matches_flight_rk4_step():
     prm = FlightParams()
     p, v, w = np.array([1.0, 0.2, 0.3]), np.array([-5.0, 0.4, 1.2]), np.array([5.0, -40.0, 12.0])
     p_ref, v_ref = rk4_step(p, v, w, 0.0067, prm)
-    p_f, v_f = ff.rk4(tuple(p), tuple(v), tuple(w), 0.0067, prm)
+    p_f, v_f = rf.rk4(tuple(p), tuple(v), tuple(w), 0.0067, prm)
     np.testing.assert_allclose(p_f, p_ref, rtol=0, atol=1e-14)
     np.testing.assert_allclose(v_f, v_ref, rtol=0, atol=1e-14)
 
@@ -77,7 +78,7 @@ def test_fast_rk4_matches_flight_reference():
 def test_step_with_bounce_matches_located_contact():
     prm = FlightParams()
     p, v, w = (1.0, 0.0, 0.03), (-4.0, 0.0, -2.0), (0.0, 30.0, 0.0)
-    p1, v1, w1, tau = ff.step_with_bounce(p, v, w, 0.01, prm, REALISTIC)
+    p1, v1, w1, tau = rf.step_with_bounce(p, v, w, 0.01, prm, REALISTIC)
     assert tau is not None and 0.0 < tau < 0.01
     pc, vc = rk4_step(np.array(p), np.array(v), np.array(w), tau, prm)
     assert pc[2] == pytest.approx(0.02, abs=1e-9)
@@ -93,7 +94,7 @@ def test_transition_matches_finite_differences():
     v, w, dt = np.array([-5.0, 0.5, 1.0]), np.array([3.0, -50.0, 10.0]), 1.0 / 150
     x0 = np.array([1.0, 0.0, 0.3, *v])
     _, v1 = rk4_step(x0[:3], v, w, dt, prm)
-    F = ff.transition(0.5 * (v + v1), w, dt, prm)  # linearised at mid-step, as the EKF does
+    F = rf.transition(0.5 * (v + v1), w, dt, prm)  # linearised at mid-step, as the EKF does
     num = np.zeros((6, 6))
     for i in range(6):
         dx = np.zeros(6)

@@ -1,24 +1,31 @@
-"""The compiled per-frame kernels against their numpy references, and the compiled hit
-prediction against the physics engine's exact plane crossing (``simulate.fly_to_plane``)."""
+"""The compiled per-frame kernels against their numpy references (``references``), and the
+compiled hit prediction against the physics engine's exact plane crossing
+(``simulate.fly_to_plane``)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from references import (
+    ekf_predict_reference,
+    ekf_update_reference,
+    fit_spin_reference,
+    predict_hit_reference,
+    triangulate_reference,
+)
 
 from ttdrake.estimation import kernels as kn
 from ttdrake.estimation.camera_model import default_stereo_rig
 from ttdrake.estimation.detection import Detection
 from ttdrake.estimation.ekf import BallEKF
 from ttdrake.estimation.ground_truth import sample_incoming
-from ttdrake.estimation.hit_prediction import predict_hit, predict_hit_reference
-from ttdrake.estimation.spin_fit import SpinFitConfig, fit_spin, fit_spin_reference
+from ttdrake.estimation.hit_prediction import predict_hit
+from ttdrake.estimation.spin_fit import SpinFitConfig, fit_spin
 from ttdrake.estimation.triangulation import (
     TriangulationConfig,
     camera_rows,
     triangulate,
     triangulate_pair,
-    triangulate_reference,
 )
 from ttdrake.physics.bounce import REALISTIC
 from ttdrake.physics.config import PhysicsConfig
@@ -50,7 +57,7 @@ def _ekf_pair(p, v, w, seed=0):
 def test_ekf_kernels_match_reference(p, v, w):
     a, b = _ekf_pair(p, v, w)
     ba = a.predict(0.01)
-    bb = b.predict_reference(0.01)
+    bb = ekf_predict_reference(b, 0.01)
     assert ba == bb
     np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-13)
     np.testing.assert_allclose(a.w, b.w, rtol=0, atol=1e-11)
@@ -60,7 +67,7 @@ def test_ekf_kernels_match_reference(p, v, w):
     z, cov = np.array(p) + [0.002, -0.001, 0.001], np.eye(3) * 4e-6
     y, S = b.innovation(z, cov)
     assert a.mahalanobis2(z, cov) == pytest.approx(float(y @ np.linalg.solve(S, y)), rel=1e-10)
-    assert a.update(z, cov) and b.update_reference(z, cov)
+    assert a.update(z, cov) and ekf_update_reference(b, z, cov)
     np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-13)
     np.testing.assert_allclose(a.P, b.P, rtol=1e-9, atol=1e-16)
 

@@ -8,15 +8,15 @@ import pytest
 
 pytest.importorskip("pydrake")
 
+from references import orange_mask, refine_reference  # noqa: E402
+
 from ttdrake.estimation.camera_model import default_stereo_rig  # noqa: E402
 from ttdrake.estimation.detection import (  # noqa: E402
     DetectorConfig,
-    _orange_mask,
     _orange_mask_u8,
     _subsample,
     detect,
     refine,
-    refine_reference,
 )
 from ttdrake.estimation.image_effects import (  # noqa: E402
     ImageEffectsConfig,
@@ -95,7 +95,7 @@ def test_mask_and_subsampling_match_numpy():
     np.testing.assert_array_equal(_subsample(img[:, :639], 2), img[::2, :639:2])
     hsv = cv2.cvtColor(img, cv2.COLOR_RGB2HSV)
     cfg = DetectorConfig()
-    np.testing.assert_array_equal(_orange_mask_u8(hsv, cfg) > 0, _orange_mask(hsv, cfg))
+    np.testing.assert_array_equal(_orange_mask_u8(hsv, cfg) > 0, orange_mask(hsv, cfg))
 
 
 def test_rgba_input_gives_the_same_detections():

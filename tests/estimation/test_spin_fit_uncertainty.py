@@ -17,14 +17,10 @@ import functools
 
 import numpy as np
 import pytest
+from references import fit_spin_reference
 
 from ttdrake.estimation.ground_truth import BallTrajectory, simulate_flight
-from ttdrake.estimation.spin_fit import (
-    SpinFitConfig,
-    fit_spin,
-    fit_spin_reference,
-    residual_chi2_per_dof,
-)
+from ttdrake.estimation.spin_fit import SpinFitConfig, fit_spin, residual_chi2_per_dof
 from ttdrake.physics.bounce import REALISTIC
 from ttdrake.physics.config import PhysicsConfig
 from ttdrake.physics.flight import FlightParams

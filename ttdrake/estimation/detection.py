@@ -62,12 +62,6 @@ class Detection:
         return np.array([self.u, self.v])
 
 
-def _orange_mask(hsv: np.ndarray, cfg: DetectorConfig) -> np.ndarray:
-    """Boolean orange mask of an HSV image (numpy reference of :func:`_orange_mask_u8`)."""
-    h, s, v = hsv[..., 0], hsv[..., 1], hsv[..., 2]
-    return ((h <= cfg.hue_max) | (h >= cfg.hue_min_wrap)) & (s >= cfg.sat_min) & (v >= cfg.val_min)
-
-
 def _orange_mask_u8(hsv: np.ndarray, cfg: DetectorConfig) -> np.ndarray:
     """The orange mask (0 / 255, uint8) of an HSV image by cv2.inRange (inclusive bounds)."""
     low = cv2.inRange(hsv, (0, cfg.sat_min, cfg.val_min), (cfg.hue_max, 255, 255))
@@ -77,15 +71,13 @@ def _orange_mask_u8(hsv: np.ndarray, cfg: DetectorConfig) -> np.ndarray:
     return low
 
 
-_KERNEL3 = np.ones((3, 3), np.uint8)
-
-
 def refine(
     image: np.ndarray, u: float, v: float, half: int, cfg: DetectorConfig
 ) -> Detection | None:
     """The blob nearest (u, v) within the window of half size ``half`` px, or None. The HSV
     window comes from cv2; the mask, components and centroid from
-    ``detection_kernels.refine_blob`` (the computation of :func:`refine_reference`)."""
+    ``detection_kernels.refine_blob`` (the computation of ``refine_reference`` in
+    tests/estimation/references.py: cv2 components and numpy weights)."""
     H, W = image.shape[:2]
     u0, v0 = max(int(u) - half, 0), max(int(v) - half, 0)
     u1, v1 = min(int(u) + half + 1, W), min(int(v) + half + 1, H)
@@ -121,57 +113,6 @@ def _thresholds(cfg: DetectorConfig) -> np.ndarray:
 
 
 _THRESHOLDS: dict[DetectorConfig, np.ndarray] = {}
-
-
-def refine_reference(
-    image: np.ndarray, u: float, v: float, half: int, cfg: DetectorConfig
-) -> Detection | None:
-    """:func:`refine` with cv2 components and numpy weights (tests)."""
-    H, W = image.shape[:2]
-    u0, v0 = max(int(u) - half, 0), max(int(v) - half, 0)
-    u1, v1 = min(int(u) + half + 1, W), min(int(v) + half + 1, H)
-    if u1 - u0 < 3 or v1 - v0 < 3:
-        return None
-    hsv = cv2.cvtColor(image[v0:v1, u0:u1], cv2.COLOR_RGB2HSV)
-    mask = _orange_mask_u8(hsv, cfg)
-    if cv2.countNonZero(mask) < cfg.min_area_px:
-        return None  # no blob can be large enough (most windows on noise end here)
-    n, labels, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
-    if n <= 1:
-        return None
-    areas = stats[1:, cv2.CC_STAT_AREA].astype(float)
-    ok = (areas >= cfg.min_area_px) & (areas <= cfg.max_area_px)
-    fill = areas / (stats[1:, cv2.CC_STAT_WIDTH] * stats[1:, cv2.CC_STAT_HEIGHT])
-    ok &= fill >= cfg.min_fill
-    if not ok.any():
-        return None
-    d2 = np.sum((centroids[1:] - [u - u0, v - v0]) ** 2, axis=1)
-    d2[~ok] = np.inf
-    k = int(np.argmin(d2)) + 1
-    x, y, w, h = (int(q) for q in stats[k, :4])
-    # Soft-weighted centroid over the blob's box grown by 2 px (partly covered edge pixels).
-    xa, ya = max(x - 2, 0), max(y - 2, 0)
-    xb, yb = min(x + w + 2, mask.shape[1]), min(y + h + 2, mask.shape[0])
-    sub = hsv[ya:yb, xa:xb]
-    hue_ok = (sub[..., 0] <= cfg.hue_max) | (sub[..., 0] >= cfg.hue_min_wrap)
-    weight = np.clip(
-        (sub[..., 1].astype(np.float32) - (cfg.sat_min - 40)) / (cfg.sat_full - cfg.sat_min + 40),
-        0.0,
-        1.0,
-    )
-    weight *= hue_ok & (sub[..., 2] >= cfg.val_min)
-    # keep only pixels connected to this blob (its label dilated by one pixel)
-    near = cv2.dilate((labels[ya:yb, xa:xb] == k).astype(np.uint8), _KERNEL3)
-    weight *= near
-    total = float(weight.sum())
-    if total <= 0.0:
-        return None
-    cols = weight.sum(axis=0, dtype=np.float64)
-    rows = weight.sum(axis=1, dtype=np.float64)
-    cu = float(cols @ np.arange(xa, xb)) / total + u0
-    cv = float(rows @ np.arange(ya, yb)) / total + v0
-    area = float(stats[k, cv2.CC_STAT_AREA])
-    return Detection(u=cu, v=cv, area=area, radius=float(np.sqrt(area / np.pi)))
 
 
 def _subsample(image: np.ndarray, s: int) -> np.ndarray:

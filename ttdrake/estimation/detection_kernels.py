@@ -10,12 +10,13 @@ from numba import njit
 
 @njit(cache=True)
 def refine_blob(hsv, cu, cv, thr, out):
-    """The blob nearest (cu, cv) in an HSV window (``detection.refine_reference``): colour mask,
-    8-connected components (raster order), the nearest one passing the area and fill tests,
-    then its centroid weighted by the soft saturation membership over its box grown by 2 px,
-    restricted to pixels next to the blob. thr: hue_max, hue_min_wrap, sat_min, sat_full,
-    val_min, min_area, max_area, min_fill. Writes (u, v, area) in window pixels into out;
-    returns False when there is no blob."""
+    """The blob nearest (cu, cv) in an HSV window (``refine_reference`` of
+    tests/estimation/references.py, with cv2 and numpy): colour mask, 8-connected components
+    (raster order), the nearest one passing the area and fill tests, then its centroid weighted
+    by the soft saturation membership over its box grown by 2 px, restricted to pixels next to
+    the blob. thr: hue_max, hue_min_wrap, sat_min, sat_full, val_min, min_area, max_area,
+    min_fill. Writes (u, v, area) in window pixels into out; returns False when there is no
+    blob."""
     hue_max, hue_wrap, sat_min, sat_full, val_min = thr[0], thr[1], thr[2], thr[3], thr[4]
     min_area, max_area, min_fill = thr[5], thr[6], thr[7]
     H, W = hsv.shape[0], hsv.shape[1]

@@ -6,7 +6,7 @@ fit (``spin_fit``) and is fed to the model, with its covariance ``w_cov`` (``set
 then zero spin with the prior spread ``spin_sigma``). Prediction integrates the model with RK4
 over the frame interval, locating a table contact inside the step and applying the bounce model
 as a velocity and spin reset; the covariance goes through the linearised flight
-(``flight_fast.transition``) and the bounce's velocity Jacobian, plus process noise.
+(``flight_kernels.transition``) and the bounce's velocity Jacobian, plus process noise.
 
 Process noise (:meth:`BallEKF.process_noise`). The spin's error dw is an unmodelled acceleration
 k_M (dw x v) = -k_M [v]x dw: white-acceleration noise of intensity
@@ -16,8 +16,9 @@ velocity, where the fixed 0.15 m/s^2 alone made the gate reject good measurement
 At a table contact the velocity gets bounce_velocity_sigma^2 I plus the spin's share G W G^T
 with G = k/(1+k) r [e_z]x^T (0.48 m/s at 60 rad/s): the rolling contact's d v_out / d w, the
 largest the impact law has (a sliding contact's is smaller).
-The per-frame work runs in the compiled kernels of ``ekf_kernels`` (``predict_reference`` and
-``update_reference`` keep the numpy formulation; tests compare the two).
+The per-frame work runs in the compiled kernels of ``ekf_kernels``; the tests compare them with
+a numpy formulation (``ekf_predict_reference``, ``ekf_update_reference`` in
+tests/estimation/references.py).
 Measurements are triangulated positions with their covariance; a Mahalanobis gate rejects
 outliers (a second orange ball, a wrong stereo match).
 """
@@ -29,7 +30,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from ttdrake.estimation import ekf_kernels as ek
-from ttdrake.estimation import flight_fast as ff
 from ttdrake.estimation import flight_kernels as fk
 from ttdrake.estimation.spin_fit import SPIN_PRIOR_SIGMA
 from ttdrake.physics.bounce import REALISTIC, SHELL_INERTIA_FACTOR, BounceModel
@@ -118,41 +118,6 @@ class BallEKF:
             self.last_bounce_t = self.t - dt + tau
         return tau >= 0.0
 
-    def predict_reference(self, t: float) -> bool:
-        """``predict`` with the numpy/float reference functions of ``flight_fast`` (tests)."""
-        dt = float(t) - self.t
-        if dt <= 0.0:
-            return False
-        p = (float(self.x[0]), float(self.x[1]), float(self.x[2]))
-        v = (float(self.x[3]), float(self.x[4]), float(self.x[5]))
-        w = (float(self.w[0]), float(self.w[1]), float(self.w[2]))
-        p1, v1, w1, tau = ff.step_with_bounce(p, v, w, dt, self.params, self.bounce)
-        v0 = self.x[3:]
-        if tau is None:
-            F = ff.transition(0.5 * (v0 + np.array(v1)), self.w, dt, self.params)
-        else:
-            _, vc = ff.rk4(p, v, w, tau, self.params)
-            F1 = ff.transition(np.array(vc), self.w, tau, self.params)
-            B = np.eye(6)
-            B[3:, 3:] = ff.bounce_jacobian(np.array(vc), self.w, self.bounce)
-            F2 = ff.transition(np.array(v1), np.array(w1), dt - tau, self.params)
-            F = F2 @ B @ F1
-        Qa, Qb = self.process_noise()
-        Q = np.zeros((6, 6))
-        Q[:3, :3] = Qa * dt**3 / 3.0
-        Q[:3, 3:] = Q[3:, :3] = Qa * dt**2 / 2.0
-        Q[3:, 3:] = Qa * dt
-        if tau is not None:
-            Q[3:, 3:] += Qb
-        self.P = F @ self.P @ F.T + Q
-        self.P = 0.5 * (self.P + self.P.T)
-        self.x = np.array([*p1, *v1])
-        self.w = np.array(w1)
-        self.t = float(t)
-        if tau is not None:
-            self.last_bounce_t = self.t - dt + tau
-        return tau is not None
-
     def innovation(self, p_meas: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Residual y (3,) and its covariance S (3x3) for a position measurement."""
         R = cov + np.eye(3) * self.cfg.measurement_floor**2
@@ -169,14 +134,3 @@ class BallEKF:
         """Position update; returns False (and leaves the state) if the result is not finite."""
         self._arrays()
         return bool(ek.ekf_update(self.x, self.P, p_meas, cov, self.cfg.measurement_floor**2))
-
-    def update_reference(self, p_meas: np.ndarray, cov: np.ndarray) -> bool:
-        """``update`` in numpy (tests)."""
-        y, S = self.innovation(p_meas, cov)
-        K = np.linalg.solve(S, self.P[:3, :]).T  # P H^T S^-1 (S symmetric)
-        x = self.x + K @ y
-        P = self.P - K @ self.P[:3, :]
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
-            return False
-        self.x, self.P = x, 0.5 * (P + P.T)
-        return True

@@ -1,9 +1,13 @@
 """Compiled (numba) flight and table contact of one ball: the base of the other kernels.
 
-The formulas are those of ``flight_fast`` (drag + Magnus + gravity, classic RK4, the table bounce
-located by bisection inside a step) and of ``ttdrake.physics.bounce`` (the impact law with
-n = +z_T on a static table); tests tie them to those references to round-off. Working on plain
-floats and small preallocated arrays, one call replaces hundreds of numpy calls on 3-vectors:
+The formulas are those of ``ttdrake.physics.flight`` (drag + Magnus + gravity, classic RK4 as
+``flight.rk4_step``) and of ``ttdrake.physics.bounce`` (the impact law with n = +z_T on a static
+table), the table contact located by bisection inside a step. The tests tie them to round-off
+through the EKF and hit-prediction kernels, compared with their numpy references
+(tests/estimation/references.py, built on the same step on Python floats in
+tests/estimation/reference_flight.py), and the contact step to the physics engine's. Working on
+plain floats and small preallocated arrays, one call replaces hundreds of numpy calls on
+3-vectors:
 
 - ``rk4`` / ``step_with_bounce``: one RK4 step; one step with a table contact located and applied;
 - ``table_bounce`` / ``bounce_jacobian``: the impact law and its d v_out / d v_in;
@@ -95,7 +99,9 @@ def table_bounce(vx, vy, vz, wx, wy, wz, m):
 
 @njit(cache=True)
 def step_with_bounce(px, py, pz, vx, vy, vz, wx, wy, wz, dt, m, out):
-    """Advance dt (s) as ``flight_fast.step_with_bounce``; out (9,) gets (p, v, w). Returns the
+    """Advance dt (s) by one RK4 step, a table contact inside it located by bisection on z = r
+    and applied as a velocity and spin reset (``step_with_bounce`` of
+    tests/estimation/reference_flight.py on floats); out (9,) gets (p, v, w). Returns the
     contact time from the step's start, or -1.0 without a contact. Whether the crossing of
     z = r is on the table is decided at the located contact point, not at the step's end."""
     r = m[K_R]
@@ -128,7 +134,8 @@ def step_with_bounce(px, py, pz, vx, vy, vz, wx, wy, wz, dt, m, out):
 
 @njit(cache=True)
 def transition(vx, vy, vz, wx, wy, wz, dt, m, F):
-    """6x6 state transition of (p, v) over dt into F (``flight_fast.transition``)."""
+    """6x6 state transition of (p, v) over dt into F, third order in dt (A = [[0, I], [0, J]],
+    J = d a / d v; ``transition`` of tests/estimation/reference_flight.py in numpy)."""
     kd, km = m[K_KD], m[K_KM]
     s = max(math.sqrt(vx * vx + vy * vy + vz * vz), 1e-9)
     v = (vx, vy, vz)

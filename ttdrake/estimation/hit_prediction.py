@@ -7,8 +7,9 @@ a position error dx along x_T shifts the crossing time by dt = -dx / v_x, so the
 plane changes by -(dx / v_x) (v, a). The spin's own uncertainty is not propagated.
 
 The flight and covariance run in one compiled kernel (``hit_kernels.hit_kernel``, about 0.1 ms per
-prediction against 5 to 8 ms for :func:`predict_hit_reference`, the same computation in Python);
-a test checks the crossing against the physics engine's (``simulate.fly_to_plane``).
+prediction against 5 to 8 ms for the same computation in Python, ``predict_hit_reference`` in
+tests/estimation/references.py, which the tests compare it with); a test checks the crossing
+against the physics engine's (``simulate.fly_to_plane``).
 """
 
 from __future__ import annotations
@@ -17,7 +18,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ttdrake.estimation import flight_fast as ff
 from ttdrake.estimation import flight_kernels as fk
 from ttdrake.estimation import hit_kernels as hk
 from ttdrake.physics.bounce import REALISTIC, BounceModel
@@ -60,7 +60,7 @@ def predict_hit(
 ) -> HitPrediction:
     """Integrate (p, v) = x from time t (s) to the plane; invalid if it is not reached in t_max
     seconds while moving towards the robot. Compiled (``hit_kernels.hit_kernel``); the same
-    computation as :func:`predict_hit_reference`."""
+    computation as ``predict_hit_reference`` in tests/estimation/references.py."""
     x = np.asarray(x, dtype=float)
     if not (np.all(np.isfinite(x)) and x[0] > x_plane and x[3] < -0.1):
         return HitPrediction(t_made=t)
@@ -88,61 +88,6 @@ def predict_hit(
 
 
 _MODELS: dict[tuple[float, float, float, BounceModel], np.ndarray] = {}
-
-
-def predict_hit_reference(
-    t: float,
-    x: np.ndarray,
-    P: np.ndarray,
-    w: np.ndarray,
-    params: FlightParams,
-    bounce: BounceModel = REALISTIC,
-    x_plane: float = HIT_PLANE_X,
-    dt: float = 0.005,
-    t_max: float = 1.5,
-) -> HitPrediction:
-    """Integrate (p, v) = x from time t (s) to the plane; invalid if it is not reached in t_max
-    seconds while moving towards the robot."""
-    p = (float(x[0]), float(x[1]), float(x[2]))
-    v = (float(x[3]), float(x[4]), float(x[5]))
-    ws = (float(w[0]), float(w[1]), float(w[2]))
-    if not (np.all(np.isfinite(x)) and p[0] > x_plane and v[0] < -0.1):
-        return HitPrediction(t_made=t)
-    C = np.array(P, dtype=float)
-    elapsed = 0.0
-    while elapsed < t_max:
-        p1, v1, w1, tau = ff.step_with_bounce(p, v, ws, dt, params, bounce)
-        if p1[0] <= x_plane:
-            lo, hi = 0.0, dt
-            for _ in range(30):
-                mid = 0.5 * (lo + hi)
-                pm, _, _, _ = ff.step_with_bounce(p, v, ws, mid, params, bounce)
-                lo, hi = (mid, hi) if pm[0] > x_plane else (lo, mid)
-            h = 0.5 * (lo + hi)
-            p1, v1, w1, tau = ff.step_with_bounce(p, v, ws, h, params, bounce)
-            C = _propagate(C, v, v1, ws, w1, tau, h, params, bounce, p)
-            return _on_plane(t, elapsed + h, p1, v1, w1, C, params)
-        C = _propagate(C, v, v1, ws, w1, tau, dt, params, bounce, p)
-        p, v, ws = p1, v1, w1
-        elapsed += dt
-        if p[2] < -1.0 or v[0] >= 0.0:
-            break
-    return HitPrediction(t_made=t)
-
-
-def _propagate(C, v0, v1, w0, w1, tau, dt, params, bounce, p0) -> np.ndarray:
-    if tau is None:
-        F = ff.transition(0.5 * (np.array(v0) + np.array(v1)), np.array(w0), dt, params)
-    else:
-        _, vc = ff.rk4(p0, v0, w0, tau, params)
-        B = np.eye(6)
-        B[3:, 3:] = ff.bounce_jacobian(np.array(vc), np.array(w0), bounce)
-        F = (
-            ff.transition(np.array(v1), np.array(w1), dt - tau, params)
-            @ B
-            @ ff.transition(np.array(vc), np.array(w0), tau, params)
-        )
-    return F @ C @ F.T
 
 
 def _on_plane(t, elapsed, p, v, w, C, params) -> HitPrediction:

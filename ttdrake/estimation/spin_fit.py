@@ -69,27 +69,6 @@ def residual_chi2_per_dof(rms_m: float, n: int, position_sigma: float) -> float:
     return 3 * n * (rms_m / position_sigma) ** 2 / max(3 * n - 9, 1)
 
 
-def _cumtrapz(y: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Cumulative trapezoid integral along axis 0, starting at 0."""
-    dt = np.diff(t)[:, None]
-    out = np.zeros_like(y)
-    out[1:] = np.cumsum(0.5 * dt * (y[1:] + y[:-1]), axis=0)
-    return out
-
-
-def _skew_stack(a: np.ndarray) -> np.ndarray:
-    """[a]x for each row of a (N, 3) -> (N, 3, 3)."""
-    z = np.zeros(len(a))
-    return np.stack(
-        [
-            np.stack([z, -a[:, 2], a[:, 1]], -1),
-            np.stack([a[:, 2], z, -a[:, 0]], -1),
-            np.stack([-a[:, 1], a[:, 0], z], -1),
-        ],
-        1,
-    )
-
-
 def fit_spin(
     t: np.ndarray,
     y: np.ndarray,
@@ -103,8 +82,9 @@ def fit_spin(
     or the fit is not finite. ``prior_sigma`` / ``along_sigma`` (rad/s): prior spread of the
     spin and of its component along the mean velocity. With ``cfg.noise_from_residuals`` the
     fit is reweighted by its residual (module docstring). Compiled
-    (``spin_kernels.spin_normal_fit``, the normal equations of :func:`fit_spin_reference`'s
-    least squares)."""
+    (``spin_kernels.spin_normal_fit``: the least squares by its normal equations; the tests
+    compare it with ``fit_spin_reference`` in tests/estimation/references.py, the same fit in
+    numpy)."""
     t = np.asarray(t, float)[-cfg.max_points :]
     y = np.ascontiguousarray(np.asarray(y, float)[-cfg.max_points :])
     n = len(t)
@@ -160,90 +140,3 @@ def _model(params: FlightParams) -> np.ndarray:
 
 
 _MODELS: dict[tuple[float, float, float], np.ndarray] = {}
-
-
-def fit_spin_reference(
-    t: np.ndarray,
-    y: np.ndarray,
-    params: FlightParams,
-    cfg: SpinFitConfig,
-    w_prior: np.ndarray | None = None,
-    prior_sigma: float = SPIN_PRIOR_SIGMA,
-    along_sigma: float = 20.0,
-) -> SpinFit | None:
-    """Fit (p0, v0, w) to positions y (N, 3, m, T) at times t (N, s); None if too little data
-    or the fit is not finite. ``prior_sigma`` / ``along_sigma`` (rad/s): prior spread of the
-    spin and of its component along the mean velocity; reweighted by the residual as
-    :func:`fit_spin`."""
-    t = np.asarray(t, float)[-cfg.max_points :]
-    y = np.asarray(y, float)[-cfg.max_points :]
-    n = len(t)
-    if n < cfg.min_points or t[-1] - t[0] < cfg.min_span_s:
-        return None
-    w_prior = np.zeros(3) if w_prior is None else np.asarray(w_prior, float)
-    args = (t - t[0], y, params, cfg.iterations, w_prior, prior_sigma, along_sigma)
-    fit = _reference_solve(*args, cfg.position_sigma)
-    if fit is not None and cfg.noise_from_residuals:
-        c = residual_chi2_per_dof(fit.rms_m, n, cfg.position_sigma)
-        if c > 1.0:
-            fit = _reference_solve(*args, cfg.position_sigma * np.sqrt(c))
-            if fit is not None:
-                fit = SpinFit(fit.w, fit.cov_w, fit.p0, fit.v0, fit.rms_m, float(np.sqrt(c)))
-    return fit
-
-
-def _reference_solve(
-    tau: np.ndarray,
-    y: np.ndarray,
-    params: FlightParams,
-    iterations: int,
-    w_prior: np.ndarray,
-    prior_sigma: float,
-    along_sigma: float,
-    sig: float,
-) -> SpinFit | None:
-    """The alternating least squares of :func:`fit_spin_reference` with position noise sig."""
-    n = len(tau)
-    # start: quadratic polynomial fit per axis
-    V = np.stack([np.ones(n), tau, tau**2], 1)
-    coef, *_ = np.linalg.lstsq(V, y, rcond=None)
-    v_hist = coef[1] + 2.0 * tau[:, None] * coef[2]
-    w = w_prior.copy()
-    kd, km, g = params.k_drag, params.k_magnus, params.gravity
-    sol = None
-    for _ in range(iterations):
-        speed = np.linalg.norm(v_hist, axis=1, keepdims=True)
-        a_d = -kd * speed * v_hist
-        a_d[:, 2] -= g
-        D = _cumtrapz(_cumtrapz(a_d, tau), tau)  # (N, 3)
-        V2 = _cumtrapz(_cumtrapz(v_hist, tau), tau)
-        M = -km * _skew_stack(V2)  # (N, 3, 3): M_i w = k_M (w x V2_i)
-        A = np.zeros((3 * n + 4, 9))
-        b = np.zeros(3 * n + 4)
-        eye = np.eye(3)
-        A[: 3 * n, 0:3] = np.tile(eye, (n, 1))
-        A[: 3 * n, 3:6] = (tau[:, None, None] * eye).reshape(3 * n, 3)
-        A[: 3 * n, 6:9] = M.reshape(3 * n, 3)
-        b[: 3 * n] = (y - D).reshape(3 * n)
-        A[: 3 * n] /= sig
-        b[: 3 * n] /= sig
-        A[3 * n : 3 * n + 3, 6:9] = eye / prior_sigma
-        b[3 * n : 3 * n + 3] = w_prior / prior_sigma
-        v_mean = np.mean(v_hist, axis=0)
-        e_v = v_mean / max(np.linalg.norm(v_mean), 1e-9)
-        A[3 * n + 3, 6:9] = e_v / along_sigma
-        b[3 * n + 3] = e_v @ w_prior / along_sigma
-        N = A.T @ A
-        try:
-            sol = np.linalg.solve(N, A.T @ b)
-        except np.linalg.LinAlgError:
-            return None
-        if not np.all(np.isfinite(sol)):
-            return None
-        p0, v0, w = sol[0:3], sol[3:6], sol[6:9]
-        a_m = km * np.cross(w, v_hist)
-        v_hist = v0 + _cumtrapz(a_d + a_m, tau)
-    assert sol is not None
-    cov = np.linalg.inv(N)[6:9, 6:9]
-    resid = (A[: 3 * n] @ sol - b[: 3 * n]) * sig
-    return SpinFit(w=w, cov_w=cov, p0=p0, v0=v0, rms_m=float(np.sqrt(np.mean(resid**2))))

@@ -30,7 +30,7 @@ from statistics import NormalDist
 import numpy as np
 
 from ttdrake.estimation import camera_kernels as ck
-from ttdrake.estimation.camera_model import CameraModel, StereoRig
+from ttdrake.estimation.camera_model import StereoRig
 from ttdrake.estimation.detection import Detection
 
 #: px, 2-D RMS error of the ball detector: ``detection_error_px_rms`` of
@@ -116,11 +116,6 @@ class BallPoint:
     uv_right: np.ndarray
 
 
-def _ideal_pixels(cam: CameraModel, uv: np.ndarray) -> np.ndarray:
-    xy = cam.undistort_pixels(uv)
-    return np.stack([cam.fx * xy[:, 0] + cam.cx, cam.fy * xy[:, 1] + cam.cy], 1)
-
-
 def _midpoint(o1, d1, o2, d2) -> np.ndarray:
     """Midpoint of the shortest segment between rays o + s d (unit d)."""
     w0 = o1 - o2
@@ -187,7 +182,8 @@ def triangulate(
     """Consistent 3-D candidates from the two cameras' detections, best (lowest reprojection
     error) first; each detection is used at most once. Undistortion and triangulation of all
     pairs are compiled (``camera_kernels.triangulate_all``: OpenCV's iterative undistortion and
-    :func:`triangulate_pair`; :func:`triangulate_reference` is the cv2/numpy version)."""
+    :func:`triangulate_pair`; ``triangulate_reference`` in tests/estimation/references.py is
+    the cv2/numpy version the tests compare it with)."""
     if not left or not right:
         return []
     uv_l = np.array([(d.u, d.v) for d in left])
@@ -223,38 +219,3 @@ def _volume(cfg: TriangulationConfig) -> np.ndarray:
 
 
 _VOLUMES: dict[TriangulationConfig, np.ndarray] = {}
-
-
-def triangulate_reference(
-    rig: StereoRig,
-    left: list[Detection],
-    right: list[Detection],
-    cfg: TriangulationConfig,
-) -> list[BallPoint]:
-    """:func:`triangulate` with OpenCV's undistortion and numpy (tests)."""
-    if not left or not right:
-        return []
-    il = _ideal_pixels(rig.left, np.array([d.uv for d in left]))
-    ir = _ideal_pixels(rig.right, np.array([d.uv for d in right]))
-    lo, hi = np.array(cfg.volume_min), np.array(cfg.volume_max)
-    pairs = []
-    for a in range(len(left)):
-        for b in range(len(right)):
-            p, err, J = triangulate_pair(rig, il[a], ir[b], cfg.gauss_newton_iterations)
-            if not (np.all(np.isfinite(p)) and err <= cfg.max_reprojection_px):
-                continue
-            if np.any(p < lo) or np.any(p > hi):
-                continue
-            if any(cam.to_camera(p)[2] <= 0.0 for cam in rig.cameras):
-                continue
-            pairs.append((err, a, b, p, J))
-    pairs.sort(key=lambda x: x[0])
-    used_l, used_r, out = set(), set(), []
-    for err, a, b, p, J in pairs:
-        if a in used_l or b in used_r:
-            continue
-        used_l.add(a)
-        used_r.add(b)
-        cov = np.linalg.inv(J.T @ J) * cfg.pixel_sigma**2
-        out.append(BallPoint(p, cov, err, left[a].uv, right[b].uv))
-    return out

@@ -1,9 +1,11 @@
-"""Scalar (per-ball) versions of the flight model for the per-frame estimation loop.
+"""A test helper (not a test): the flight model of one ball on Python floats, the base of the
+numpy references of the EKF's predict and of the hit prediction (``references``) that the
+compiled kernels are compared with.
 
 The formulas are those of ``ttdrake.physics.flight`` (drag + Magnus + gravity, classic RK4) and
-the contacts those of ``ttdrake.physics.bounce``; numpy's per-call overhead on 3-vectors would
-cost tens of microseconds per step, so the hot path here works on Python floats. A test ties
-these functions to ``flight.rk4_step`` to round-off.
+the contacts those of ``ttdrake.physics.bounce``, written out per ball on floats and 3-tuples
+(no numba). ``test_estimation_chain`` ties these functions to ``flight.rk4_step`` to round-off,
+``test_bounce_at_table_lines`` the contact step to the physics engine's.
 
 Also the linearisation used by the EKF: the acceleration Jacobian and the state transition of
 one step for the state x = (p_TB, v_TB) in frame T.
