@@ -1,8 +1,9 @@
 """Compiled (numba) flight and table contact of one ball: the base of the other kernels.
 
-The formulas are those of ``ttdrake.physics.flight`` (drag + Magnus + gravity, classic RK4 as
-``flight.rk4_step``) and of ``ttdrake.physics.bounce`` (the impact law with n = +z_T on a static
-table), the table contact located by bisection inside a step. The tests tie them to round-off
+The flight step and the impact law are the physics engine's own compiled ones (``engine.rk4``,
+``engine.impact_law``: the formulas of ``ttdrake.physics.flight`` and ``ttdrake.physics.bounce``),
+called with this module's model vector, the impact law with n = +z_T on a static table; the
+table contact is located by bisection inside a step. The tests tie them to round-off
 through the EKF and hit-prediction kernels, compared with their numpy references
 (tests/estimation/references.py, built on the same step on Python floats in
 tests/estimation/reference_flight.py), and the contact step to the physics engine's. Working on
@@ -18,8 +19,9 @@ Parameters travel as one float vector (layout ``K_*``, built by :func:`model_vec
 
 The kernels of ``ekf_kernels``, ``hit_kernels`` and ``camera_kernels`` call these, and every kernel
 reads the ``K_*`` layout. numba's cache (``cache=True``) notices a change only in the file that
-defines a kernel, not in a file it calls into: after editing this module, delete the cached
-compilations (``ttdrake/estimation/__pycache__/*.nbi``, ``*.nbc``) so those are compiled anew.
+defines a kernel, not in a file it calls into: after editing this module or the engine's
+``rk4`` / ``impact_law``, delete the cached compilations (``ttdrake/estimation/__pycache__/*.nbi``,
+``*.nbc``, and the same under ``ttdrake/physics/``) so those are compiled anew.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ import math
 import numpy as np
 from numba import njit
 
+from ttdrake.physics import engine
 from ttdrake.physics.bounce import SHELL_INERTIA_FACTOR, BounceModel
 from ttdrake.physics.flight import FlightParams
 from ttdrake.physics.table import BALL_RADIUS, TABLE_LENGTH, TABLE_WIDTH
@@ -47,54 +50,20 @@ def model_vector(params: FlightParams, bounce: BounceModel) -> np.ndarray:
     return m
 
 
-@njit(cache=True, inline="always")
-def _accel(vx, vy, vz, wx, wy, wz, kd, km, g):
-    s = math.sqrt(vx * vx + vy * vy + vz * vz)
-    return (
-        -kd * s * vx + km * (wy * vz - wz * vy),
-        -kd * s * vy + km * (wz * vx - wx * vz),
-        -kd * s * vz + km * (wx * vy - wy * vx) - g,
-    )
-
-
 @njit(cache=True)
 def rk4(px, py, pz, vx, vy, vz, wx, wy, wz, dt, m):
-    """One RK4 step of length dt (s): the new (px, py, pz, vx, vy, vz)."""
-    kd, km, g = m[K_KD], m[K_KM], m[K_G]
-    a1x, a1y, a1z = _accel(vx, vy, vz, wx, wy, wz, kd, km, g)
-    hh = 0.5 * dt
-    v2x, v2y, v2z = vx + hh * a1x, vy + hh * a1y, vz + hh * a1z
-    a2x, a2y, a2z = _accel(v2x, v2y, v2z, wx, wy, wz, kd, km, g)
-    v3x, v3y, v3z = vx + hh * a2x, vy + hh * a2y, vz + hh * a2z
-    a3x, a3y, a3z = _accel(v3x, v3y, v3z, wx, wy, wz, kd, km, g)
-    v4x, v4y, v4z = vx + dt * a3x, vy + dt * a3y, vz + dt * a3z
-    a4x, a4y, a4z = _accel(v4x, v4y, v4z, wx, wy, wz, kd, km, g)
-    c = dt / 6.0
-    return (
-        px + c * (vx + 2.0 * v2x + 2.0 * v3x + v4x),
-        py + c * (vy + 2.0 * v2y + 2.0 * v3y + v4y),
-        pz + c * (vz + 2.0 * v2z + 2.0 * v3z + v4z),
-        vx + c * (a1x + 2.0 * a2x + 2.0 * a3x + a4x),
-        vy + c * (a1y + 2.0 * a2y + 2.0 * a3y + a4y),
-        vz + c * (a1z + 2.0 * a2z + 2.0 * a3z + a4z),
-    )
+    """One RK4 step of length dt (s): the new (px, py, pz, vx, vy, vz) (``engine.rk4``, the
+    compiled flight step of the physics, with this module's model vector)."""
+    return engine.rk4(px, py, pz, vx, vy, vz, wx, wy, wz, dt, m[K_KD], m[K_KM], m[K_G])
 
 
 @njit(cache=True)
 def table_bounce(vx, vy, vz, wx, wy, wz, m):
-    """The impact law of ``bounce.impact`` on the static table (n = +z): (v', w')."""
-    e, mu, k, r = m[K_E], m[K_MU], m[K_K], m[K_R]
-    un = vz
-    # slip of the contact point u_t - r (w x n), n = (0, 0, 1)
-    sx = vx - r * wy
-    sy = vy + r * wx
-    s = math.sqrt(sx * sx + sy * sy)
-    c_roll = k / (1.0 + k)
-    p_max = mu * (1.0 + e) * abs(un)
-    f = -p_max / s if c_roll * s > p_max else -c_roll
-    ptx, pty = f * sx, f * sy
-    kr = k * r
-    return (vx + ptx, vy + pty, -e * un, wx + pty / kr, wy - ptx / kr, wz)
+    """The impact law (``engine.impact_law``, the compiled copy of ``bounce.impact``) on the
+    static table, n = +z_T: (v', w')."""
+    return engine.impact_law(
+        vx, vy, vz, wx, wy, wz, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, m[K_E], m[K_MU], m[K_K], m[K_R]
+    )
 
 
 @njit(cache=True)

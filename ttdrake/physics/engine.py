@@ -95,15 +95,17 @@ def rk4(px, py, pz, vx, vy, vz, wx, wy, wz, h, kd, km, g):
 
 
 @njit(cache=True)
-def impact(v, w, n, vs, e, mu, k, r):
-    """The impact law of bounce.py on 3-vectors; writes the new velocity and spin into v and w."""
-    ux, uy, uz = v[0] - vs[0], v[1] - vs[1], v[2] - vs[2]
-    un = ux * n[0] + uy * n[1] + uz * n[2]
-    utx, uty, utz = ux - un * n[0], uy - un * n[1], uz - un * n[2]
+def impact_law(vx, vy, vz, wx, wy, wz, nx, ny, nz, vsx, vsy, vsz, e, mu, k, r):
+    """The impact law of bounce.py on floats: velocity v and spin w of the ball meeting a surface
+    of normal n moving at vs; returns (v', w') as 6 floats. The one compiled copy: ``impact``
+    here and the estimators' table bounce (``estimation.flight_kernels.table_bounce``) call it."""
+    ux, uy, uz = vx - vsx, vy - vsy, vz - vsz
+    un = ux * nx + uy * ny + uz * nz
+    utx, uty, utz = ux - un * nx, uy - un * ny, uz - un * nz
     # slip of the contact point: u_t - r (w x n)
-    sx = utx - r * (w[1] * n[2] - w[2] * n[1])
-    sy = uty - r * (w[2] * n[0] - w[0] * n[2])
-    sz = utz - r * (w[0] * n[1] - w[1] * n[0])
+    sx = utx - r * (wy * nz - wz * ny)
+    sy = uty - r * (wz * nx - wx * nz)
+    sz = utz - r * (wx * ny - wy * nx)
     s = math.sqrt(sx * sx + sy * sy + sz * sz)
     c_roll = k / (1.0 + k)
     p_max = mu * (1.0 + e) * abs(un)
@@ -112,14 +114,25 @@ def impact(v, w, n, vs, e, mu, k, r):
     else:
         f = -c_roll
     ptx, pty, ptz = f * sx, f * sy, f * sz
-    v[0] = vs[0] + utx + ptx - e * un * n[0]
-    v[1] = vs[1] + uty + pty - e * un * n[1]
-    v[2] = vs[2] + utz + ptz - e * un * n[2]
     kr = k * r
-    w0 = w[0] - (n[1] * ptz - n[2] * pty) / kr
-    w1 = w[1] - (n[2] * ptx - n[0] * ptz) / kr
-    w2 = w[2] - (n[0] * pty - n[1] * ptx) / kr
-    w[0], w[1], w[2] = w0, w1, w2
+    return (
+        vsx + utx + ptx - e * un * nx,
+        vsy + uty + pty - e * un * ny,
+        vsz + utz + ptz - e * un * nz,
+        wx - (ny * ptz - nz * pty) / kr,
+        wy - (nz * ptx - nx * ptz) / kr,
+        wz - (nx * pty - ny * ptx) / kr,
+    )
+
+
+@njit(cache=True)
+def impact(v, w, n, vs, e, mu, k, r):
+    """The impact law of bounce.py on 3-vectors; writes the new velocity and spin into v and w."""
+    q = impact_law(
+        v[0], v[1], v[2], w[0], w[1], w[2], n[0], n[1], n[2], vs[0], vs[1], vs[2], e, mu, k, r
+    )
+    v[0], v[1], v[2] = q[0], q[1], q[2]
+    w[0], w[1], w[2] = q[3], q[4], q[5]
 
 
 @njit(cache=True, inline="always")
