@@ -34,7 +34,7 @@ import torch
 from ttdrake.learning.aprg import AprgAgent, AprgConfig
 from ttdrake.learning.loop import run_learning
 from ttdrake.learning.problem import OneStepProblem
-from ttdrake.learning.tuning import aprg_config, tuned_config
+from ttdrake.learning.tuned import aprg_config, tuned_config
 from ttdrake.scenarios import make_scenario
 
 RESULTS = Path(__file__).resolve().parent / "results" / "act_latency.json"

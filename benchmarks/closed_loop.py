@@ -63,7 +63,7 @@ from ttdrake.estimation.camera_model import default_stereo_rig, load_calibration
 from ttdrake.kinematics.robot import build_robot_model
 from ttdrake.learning.aprg import AprgAgent
 from ttdrake.learning.problem import Episodes, OneStepProblem, action_to_normalised
-from ttdrake.learning.tuning import aprg_config, tuned_config
+from ttdrake.learning.tuned import aprg_config, tuned_config
 from ttdrake.physics.config import PhysicsConfig
 from ttdrake.scenarios import make_scenario
 from ttdrake.systems.closed_loop import ScenarioBalls, build_simulated_loop

@@ -77,7 +77,7 @@ def run_one(scenario: str, method: str, seed: int, episodes: int, critic_prior: 
     from ttdrake.learning.aprg import AprgAgent
     from ttdrake.learning.loop import run_learning
     from ttdrake.learning.problem import OneStepProblem
-    from ttdrake.learning.tuning import aprg_config
+    from ttdrake.learning.tuned import aprg_config
     from ttdrake.scenarios import make_scenario
     from ttdrake.scenarios.noise import noise_profile
 

@@ -40,7 +40,7 @@ from ttdrake.kinematics.robot import build_robot_model
 from ttdrake.learning.aprg import AprgAgent, AprgConfig
 from ttdrake.learning.loop import collapsed
 from ttdrake.learning.run_log import CHECKPOINT_FILE, RunLog
-from ttdrake.learning.tuning import aprg_config, tuned_config
+from ttdrake.learning.tuned import aprg_config, tuned_config
 from ttdrake.scenarios import make_scenario
 from ttdrake.systems.closed_loop import ScenarioBalls, build_simulated_loop
 from ttdrake.systems.controller import ControllerConfig

@@ -1,5 +1,6 @@
 import subprocess
 import sys
+import textwrap
 from dataclasses import fields
 
 import ttdrake.hardware
@@ -47,6 +48,31 @@ def test_the_library_and_the_command_line_import_no_drake_systems_or_drivers():
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip() == "[]", res.stdout
+
+
+def test_the_main_commands_run_without_the_baselines_extra(tmp_path):
+    """optuna and stable-baselines3 are the [baselines] extra: with them unimportable, ``ttdrake
+    simulate`` (the closed loop with the tuned agent) and ``ttdrake learn`` still run, and the
+    tuning module says which extra it needs."""
+    sim, learn = tmp_path / "s", tmp_path / "l"
+    code = textwrap.dedent(
+        f"""
+        import sys
+        sys.modules["optuna"] = None  # import optuna now raises ImportError
+        sys.modules["stable_baselines3"] = None
+        from ttdrake.cli import main
+        assert main(["simulate", "--episodes", "1", "--no-record", "--out", r"{sim}"]) == 0
+        assert main(["learn", "--episodes", "3", "--record", "0", "--out", r"{learn}"]) == 0
+        try:
+            import ttdrake.learning.tuning
+        except ImportError as exc:
+            print("REFUSED", exc)
+        """
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr
+    assert "REFUSED ttdrake.learning.tuning needs optuna, part of the baselines extra" in res.stdout
+    assert (sim / "summary.json").is_file() and (learn / "agent.pt").is_file()
 
 
 def test_learn_entry_point_writes_agent_plot_and_recording(tmp_path):

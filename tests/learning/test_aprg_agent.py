@@ -239,7 +239,7 @@ def _ref_policy_action(agent: AprgAgent, hit_state: np.ndarray, goal: np.ndarray
 def _tuned_agent_and_tests(critic_prior: bool, ensemble: int, n_test: int):
     """The tuned APRG configuration, trained a little on warm-up draws of the serve scenario (so
     the critic is not its initialisation), and hitting states with goals it has not seen."""
-    from ttdrake.learning.tuning import aprg_config, tuned_config  # imports optuna: only here
+    from ttdrake.learning.tuned import aprg_config, tuned_config
 
     cfg = aprg_config("aprg", tuned_config("aprg"), seed=5)
     cfg = dataclasses.replace(cfg, critic_prior=critic_prior, ensemble=ensemble)

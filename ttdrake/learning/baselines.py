@@ -45,15 +45,23 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch
-from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.noise import NormalActionNoise
+
+try:
+    from stable_baselines3.common.base_class import BaseAlgorithm
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.noise import NormalActionNoise
+except ImportError as exc:  # the [baselines] extra
+    raise ImportError(
+        "ttdrake.learning.baselines needs stable-baselines3, part of the baselines extra: "
+        "pip install 'ttdrake[baselines]'"
+    ) from exc
 
 from ttdrake.learning.env import EnvConfig, TableTennisEnv
 from ttdrake.learning.problem import GOAL_CENTRE, GOAL_SCALE
 from ttdrake.learning.reward import HEIGHT_WEIGHT
+from ttdrake.learning.tuned import BASELINE_METHODS
 
-METHODS: tuple[str, ...] = ("ddpg", "td3", "sac", "ppo", "a2c", "trpo", "her")
+METHODS: tuple[str, ...] = BASELINE_METHODS
 OFF_POLICY = ("ddpg", "td3", "sac")
 ON_POLICY = ("ppo", "a2c", "trpo")
 NET_ARCHS: dict[str, list[int]] = {"small": [64, 64], "medium": [128, 128], "large": [256, 256]}

@@ -67,23 +67,34 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import optuna
 import torch
 
-from ttdrake.config.loader import load_typed
+try:
+    import optuna
+except ImportError as exc:  # the [baselines] extra
+    raise ImportError(
+        "ttdrake.learning.tuning needs optuna, part of the baselines extra: "
+        "pip install 'ttdrake[baselines]' (the tuned values themselves are read by "
+        "ttdrake.learning.tuned, which needs none)"
+    ) from exc
+
 from ttdrake.learning.aprg import AprgAgent, AprgConfig
-from ttdrake.learning.baselines import METHODS as SB3_METHODS
 from ttdrake.learning.baselines import PAPER_ENV, train_baseline
 from ttdrake.learning.env import EnvConfig, make_problem
 from ttdrake.learning.loop import run_learning
+from ttdrake.learning.tuned import (  # noqa: F401  (re-exported: the tuning API in one place)
+    METHODS,
+    TUNED_DIR,
+    aprg_config,
+    tuned_config,
+    tuned_record,
+)
 
-METHODS: tuple[str, ...] = ("aprg", "prg", *SB3_METHODS)
 EPISODES = 200  # episodes per run
 LAST = 50  # the score is the mean over the last LAST episodes (151-200)
 TUNING_SEEDS: tuple[int, ...] = (0, 1, 2, 3, 4)
 EVAL_SEEDS: tuple[int, ...] = (100, 101, 102, 103, 104)
 DEFAULT_STORAGE = "sqlite:///benchmarks/results/optuna.db"
-TUNED_DIR = Path(__file__).resolve().parent / "tuned"
 OBJECTIVE_TEXT = (
     "mean over seeds of the mean goal error (m) of the executed actions over episodes "
     "151-200 of a 200-episode run on EnvConfig(scenario='serve', bounce='paper', noise='none')"
@@ -115,16 +126,6 @@ def default_study_name(method: str) -> str:
 
 
 # ---- running a method --------------------------------------------------------------------------
-def aprg_config(method: str, hyperparams: dict[str, Any], seed: int) -> AprgConfig:
-    """AprgConfig from a hyperparameter dict, read by the typed configuration loader (an unknown
-    field or a bad value is a ``ConfigError`` naming it); "prg" forces post_opt_steps = 0."""
-    hp = dict(hyperparams)
-    if method == "prg":
-        hp["post_opt_steps"] = 0
-    hp["seed"] = seed
-    return load_typed(AprgConfig, hp, where=f"{method} hyperparameters")
-
-
 def run_method(
     method: str,
     hyperparams: dict[str, Any],
@@ -477,21 +478,3 @@ def save_tuned(
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(record, indent=2) + "\n")
     return path
-
-
-def tuned_record(method: str, directory: Path | None = None) -> dict[str, Any]:
-    """The whole tuned record of ``method`` (hyperparameters and study settings)."""
-    path = Path(directory or TUNED_DIR) / f"{method}.json"
-    if not path.is_file():
-        raise FileNotFoundError(
-            f"no tuned configuration for {method!r} at {path}; run benchmarks/tune.py --method "
-            f"{method}"
-        )
-    return json.loads(path.read_text())
-
-
-def tuned_config(method: str, directory: Path | None = None) -> dict[str, Any]:
-    """The tuned hyperparameters of ``method`` (run_method's dict) from ttdrake/learning/tuned."""
-    if method not in METHODS:
-        raise ValueError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
-    return dict(tuned_record(method, directory)["hyperparams"])
