@@ -3,6 +3,8 @@ import sys
 import textwrap
 from dataclasses import fields
 
+import pytest
+
 import ttdrake.hardware
 import ttdrake.models
 import ttdrake.systems
@@ -11,12 +13,12 @@ from ttdrake.learning.aprg import AprgConfig
 
 
 def test_help_lists_subcommands(capsys):
-    try:
+    with pytest.raises(SystemExit) as exc:
         main(["--help"])
-    except SystemExit as exc:
-        assert exc.code == 0
+    assert exc.value.code == 0
     out = capsys.readouterr().out
-    assert "demo" in out
+    for name in ("demo", "learn", "simulate", "replay", "calibrate", "rsi-emulator"):
+        assert name in out
 
 
 def test_demo_prints_a_stroke_outcome():

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -31,8 +32,18 @@ def test_seeds_disjoint() -> None:
 
 @pytest.mark.parametrize("method", METHODS)
 def test_defaults_are_inside_the_search_space(method: str) -> None:
-    hp = params_to_hyperparams(method, tuning.default_params(method))
-    assert hp  # FixedTrial raises if a default lies outside its distribution
+    # Optuna's FixedTrial warns (it does not raise) for a value outside a distribution
+    defaults = tuning.default_params(method)
+
+    def out_of_range(params) -> list[str]:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            params_to_hyperparams(method, params)
+        return [str(w.message) for w in caught if "out of the range" in str(w.message)]
+
+    assert out_of_range(defaults) == []
+    name, value = next((k, v) for k, v in defaults.items() if isinstance(v, float))
+    assert out_of_range({**defaults, name: 1e9 * (abs(value) + 1.0)})  # the check is real
 
 
 def test_objective_is_the_mean_of_the_seeds_last_errors(tmp_path: Path) -> None:

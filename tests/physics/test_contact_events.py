@@ -6,7 +6,7 @@ from ttdrake.physics import engine
 from ttdrake.physics.config import PhysicsConfig
 from ttdrake.physics.flight import FlightParams, acceleration
 from ttdrake.physics.simulate import advance, fly_to_plane
-from ttdrake.physics.table import BALL_RADIUS, NET_X
+from ttdrake.physics.table import BALL_RADIUS
 
 LAUNCH = np.array([2.6, 0.3, 0.35, -5.5, -0.4, -0.8, 5.0, -40.0, 20.0])
 
@@ -81,7 +81,6 @@ def test_ball_off_the_table_falls_to_the_floor():
     arrival = fly_to_plane(s, -0.9, cfg)
     assert arrival.table_bounces[0] == 0 and arrival.arrived[0]
     assert arrival.state[0, 2] < 0.0  # below the table surface
-    assert NET_X > 0
 
 
 def test_locator_survives_a_start_just_below_the_plane():

@@ -10,16 +10,14 @@ from ttdrake.scenarios import SCENARIO_NAMES, default_config, make_scenario
 from ttdrake.scenarios.legality import HitWindow
 
 
-def test_names() -> None:
-    assert SCENARIO_NAMES == (
-        "serve",
-        "serve_i_play",
-        "serve_v_play",
-        "serve_x_play",
-        "machine_fixed",
-        "machine_oscillating",
-        "recorded_rallies",
-    )
+def test_every_name_builds_its_scenario_and_has_a_shipped_file() -> None:
+    from ttdrake.config.scenario import scenario_file
+
+    for name in SCENARIO_NAMES:
+        assert make_scenario(name) is not None  # the registry's factory and builder agree
+        assert scenario_file(name).is_file()
+    with pytest.raises(ValueError, match="unknown scenario 'serv'; known: serve, serve_i_play"):
+        make_scenario("serv")
 
 
 @pytest.mark.parametrize(
