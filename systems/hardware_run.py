@@ -29,6 +29,8 @@ ball's learning. A session is not resumable the way a simulation is: the world d
 from __future__ import annotations
 
 import dataclasses
+import signal
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -163,6 +165,11 @@ def run_hardware(
     interrupted = False
     results: list[EpisodeResult] = []
     q_start = np.full(len(config.planner.q_ready), np.nan)
+    # Ctrl-C must reach this loop as KeyboardInterrupt whatever the process had installed
+    # (a host that ignores SIGINT, or set it to the default action, would kill or keep the arm)
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         q_start = _wait_for_controller(driver, safety.connect_timeout_s)
         check_ready_pose(q_start, np.asarray(config.planner.q_ready), safety.ready_tolerance_rad)
@@ -194,6 +201,8 @@ def run_hardware(
     finally:
         driver.close()  # ramp to rest within the limits, Stop=1, socket closed
         cameras.close()
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
     return HardwareRun(results, interrupted, q_start, config.planner.time_scale, lines)
 
 

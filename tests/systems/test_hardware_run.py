@@ -6,6 +6,7 @@ and ends RSI with Stop."""
 from __future__ import annotations
 
 import _thread
+import signal
 import socket
 import threading
 
@@ -79,6 +80,9 @@ def session(tmp_path, videos, q_start, interrupt_after_s=None, safety=None, goal
         threading.Thread(target=press_ctrl_c, daemon=True).start()
     agent = AprgAgent(AprgConfig(warmup_std=0.0, warmup_action=(0.0, 0.7, 0.0)))
     said = []
+    # a host process that ignores SIGINT (as a test run may leave it): the session must still
+    # turn Ctrl-C into its stop
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         run = run_hardware(
             tmp_path,
@@ -97,6 +101,8 @@ def session(tmp_path, videos, q_start, interrupt_after_s=None, safety=None, goal
         error = None
     except ReadyPoseError as exc:
         run, error = None, exc
+    finally:
+        signal.signal(signal.SIGINT, previous)
     report = emulator.join(20.0) or emulator.stop(10.0)
     return run, error, report, said, driver.stats()
 
