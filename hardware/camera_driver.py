@@ -19,8 +19,11 @@ states with, so the estimator can line images and arm states up:
 Pairing (:class:`StereoCameraDriver`): with ``trigger="software"`` the driver grabs both cameras
 back to back and pairs frames whose capture times are within ``max_skew_s``, dropping the older
 frame of a pair that is too far apart. Software pairing leaves the exposures up to one frame period
-apart; at 5 m/s a 1 ms skew is 5 mm of ball travel, so a real setup should trigger both cameras
-from one hardware signal.
+apart; at 5 m/s a 1 ms skew is 5 mm of ball travel. The closed loop's estimator takes each
+camera's capture time (the hardware plant's ``stereo.capture_times``) and moves the earlier
+camera's detections to the later time before triangulating (``BallTracker.step_stereo``), so
+the robot session (``ttdrake simulate --plant hardware``) pairs with ``max_skew_s`` = one frame
+period; one hardware trigger for both cameras is still the better setup.
 
 Hardware trigger option (``trigger="hardware"``): wire one trigger line to both cameras' trigger
 inputs (a function generator or a microcontroller at the frame rate; or the strobe output of the

@@ -73,16 +73,19 @@ HARDWARE_PLANT_OUTPUTS = (
     "camera_right.rgb_image",
 )
 #: Exported in addition with ``build_hardware_plant(..., export_capture_time=True)``.
-HARDWARE_PLANT_TIMING_OUTPUTS = ("stereo.capture_time",)
+HARDWARE_PLANT_TIMING_OUTPUTS = ("stereo.capture_time", "stereo.capture_times")
 
 
 class CaptureClockSystem(LeafSystem):
-    """The frame pair's capture time on the diagram clock.
+    """The frame pair's capture times on the diagram clock.
 
     Inputs ``camera_left.capture_time``, ``camera_right.capture_time`` (``time.monotonic`` s)
-    and ``arm.clock_offset`` (s); output ``stereo.capture_time`` = mean of the two capture
-    times minus the offset (s). Not finite while either is unknown (no frame yet, or before the
-    arm's first update), which the estimator reads as "no frame"."""
+    and ``arm.clock_offset`` (s); outputs ``stereo.capture_time`` = mean of the two capture
+    times minus the offset (s) and ``stereo.capture_times`` = each camera's (2, s): free-running
+    cameras paired in software expose up to a frame apart, and the estimator moves the earlier
+    camera's detections to the later time (``BallTracker.step_stereo``). Not finite while either
+    is unknown (no frame yet, or before the arm's first update), which the estimator reads as
+    "no frame"."""
 
     def __init__(self) -> None:
         super().__init__()
@@ -90,15 +93,20 @@ class CaptureClockSystem(LeafSystem):
         self._right = self.DeclareVectorInputPort("camera_right.capture_time", 1)
         self._offset = self.DeclareVectorInputPort("arm.clock_offset", 1)
         self.DeclareVectorOutputPort("stereo.capture_time", 1, self._calc)
+        self.DeclareVectorOutputPort("stereo.capture_times", 2, self._calc_each)
+
+    def _times(self, context: Context) -> np.ndarray:
+        t = np.array([self._left.Eval(context)[0], self._right.Eval(context)[0]], dtype=float)
+        offset = self._offset.Eval(context)[0]
+        if not (np.all(np.isfinite(t)) and np.isfinite(offset)):
+            return np.full(2, -np.inf)
+        return t - offset
 
     def _calc(self, context: Context, output: BasicVector) -> None:
-        t_left = self._left.Eval(context)[0]
-        t_right = self._right.Eval(context)[0]
-        offset = self._offset.Eval(context)[0]
-        if not (np.isfinite(t_left) and np.isfinite(t_right) and np.isfinite(offset)):
-            output.SetFromVector([-np.inf])
-            return
-        output.SetFromVector([0.5 * (t_left + t_right) - offset])
+        output.SetFromVector([np.mean(self._times(context))])
+
+    def _calc_each(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(self._times(context))
 
 
 @dataclass
@@ -165,7 +173,8 @@ def build_hardware_plant(
     for name in HARDWARE_PLANT_OUTPUTS[2:]:
         builder.ExportOutput(plant.cameras.GetOutputPort(name), name)
     if export_capture_time:
-        builder.ExportOutput(plant.capture_time, HARDWARE_PLANT_TIMING_OUTPUTS[0])
+        for name in HARDWARE_PLANT_TIMING_OUTPUTS:
+            builder.ExportOutput(plant.clock.GetOutputPort(name), name)
     diagram = builder.Build()
     diagram.set_name("hardware_plant")
     return diagram

@@ -110,12 +110,18 @@ def build_controller(
     config = config or ControllerConfig()
     names = _outputs(plant)
     physics = config.physics()
-    capture = plant.GetOutputPort("stereo.capture_time") if "stereo.capture_time" in names else None
+    # each camera's time where the plant exports them (cameras paired in software may expose up
+    # to a frame apart: the estimator pairs across the skew), else the pair's
+    each = "stereo.capture_times" in names
+    capture = None
+    if not each and "stereo.capture_time" in names:
+        capture = plant.GetOutputPort("stereo.capture_time")
     common = dict(
         params=physics.flight,
         bounce=physics.bounce,
-        camera_latency_s=0.0 if capture is not None else config.latency.camera_latency_s,
+        camera_latency_s=0.0 if (capture is not None or each) else config.latency.camera_latency_s,
         capture_time_port=capture,
+        capture_times_port=plant.GetOutputPort("stereo.capture_times") if each else None,
         meter=meter,
     )
     if "stereo.detections" in names:

@@ -15,7 +15,9 @@ Ports:
   pixel noise and reprojection gate come from the detector's measured error and the rig's
   calibration RMS (``TriangulationConfig.for_rig``) unless a config is given.
 - ``BallEstimatorSystem``: in ``ball_points``, optional ``capture_time`` (vector 1: the
-  mid-exposure time of the frame pair, s on the diagram clock); out ``ball_estimate``
+  mid-exposure time of the frame pair, s on the diagram clock), or, for cameras paired in
+  software, optional ``capture_times`` (vector 2: each camera's) with ``detections`` (the
+  detector's pair of lists) instead of ``ball_points``; out ``ball_estimate``
   (``BallEstimate``), ``ball_state`` (vector [valid, t, p_TB(3), v_TB(3), w_B(3)], finite),
   ``rois``.
 - ``HitPredictorSystem``: in ``ball_estimate``; out ``hit_prediction`` (``HitPrediction``)
@@ -26,11 +28,16 @@ Measurement time. Each stereo measurement is stamped with the time the ball was 
 frame shows it (mid-exposure), on the diagram clock, not with the time the estimator reads the
 frame: the ``capture_time`` input where it is connected (the hardware plant's
 ``stereo.capture_time``), else the update time minus the constant ``camera_latency_s``
-(simulated cameras render mid-exposure at the context time: 0, the default). With a capture time
-wired, a frame whose time is not finite (no frame yet) or not newer than the last one processed
-(the camera held its previous pair) is skipped rather than fed to the tracker twice. The
-estimate's ``t``, and so the hit prediction's ``t_hit``, are then on the diagram clock and free
-of the camera latency; ``ttdrake.hardware.latency`` says how the latency is made up.
+(simulated cameras render mid-exposure at the context time: 0, the default). With
+``capture_times`` wired, each camera's time is its own: free-running cameras paired in software
+expose up to a frame apart (a frame at 150 fps is 33 mm of a 5 m/s ball), and the tracker moves
+the earlier camera's detections to the later camera's time before it triangulates them
+(``BallTracker.step_stereo``, ``ttdrake.estimation.stereo_sync``); the frame's time is the later
+one. With a capture time wired, a frame whose time is not finite (no frame yet) or not newer
+than the last one processed (the camera held its previous pair) is skipped rather than fed to
+the tracker twice. The estimate's ``t``, and so the hit prediction's ``t_hit``, are then on the
+diagram clock and free of the camera latency; ``ttdrake.hardware.latency`` says how the latency
+is made up.
 """
 
 from __future__ import annotations
@@ -135,13 +142,18 @@ class BallEstimatorSystem(LeafSystem):
         offset_s: float = 0.0,
         camera_latency_s: float = 0.0,
         meter=None,
+        triangulation: TriangulationConfig | None = None,
     ) -> None:
+        """``triangulation``: the pixel noise and gates the tracker triangulates with when it
+        pairs skewed frames itself (``capture_times`` wired; default
+        ``TriangulationConfig.for_rig(rig)``, as the triangulator system's)."""
         super().__init__()
         if not (np.isfinite(camera_latency_s) and camera_latency_s >= 0.0):
             raise ValueError(f"camera_latency_s must be finite and >= 0 s, got {camera_latency_s}")
         warm_up()  # compile the kernels now, not at the first camera frame
         self._meter = meter
         self._rig = rig
+        self._tri = triangulation or TriangulationConfig.for_rig(rig)
         self._latency = float(camera_latency_s)
         self._state = self.DeclareAbstractState(
             AbstractValue.Make(BallTracker(params, bounce, cfg, rate_hz=rig.left.rate_hz))
@@ -149,6 +161,8 @@ class BallEstimatorSystem(LeafSystem):
         self._last_capture = self.DeclareDiscreteState(np.array([-np.inf]))
         self.DeclareAbstractInputPort("ball_points", AbstractValue.Make([]))
         self._capture_time = self.DeclareVectorInputPort("capture_time", 1)
+        self._detections = self.DeclareAbstractInputPort("detections", AbstractValue.Make(([], [])))
+        self._capture_times = self.DeclareVectorInputPort("capture_times", 2)
         period = 1.0 / rig.left.rate_hz
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, offset_s, self._update)
         state_only = {self.abstract_state_ticket(self._state)}
@@ -165,7 +179,8 @@ class BallEstimatorSystem(LeafSystem):
             "rois",
             lambda: AbstractValue.Make(None),
             self._calc_rois,
-            prerequisites_of_calc=state_only | {self.time_ticket(), self._capture_time.ticket()},
+            prerequisites_of_calc=state_only
+            | {self.time_ticket(), self._capture_time.ticket(), self._capture_times.ticket()},
         )
 
     @property
@@ -175,7 +190,10 @@ class BallEstimatorSystem(LeafSystem):
     def frame_time(self, context) -> float:
         """Mid-exposure time (s, diagram clock) of the frame the inputs hold now: the
         ``capture_time`` input if connected, else the context time minus the camera latency.
-        NaN or -inf when the connected capture time says there is no frame yet."""
+        With ``capture_times`` connected: the later camera's time. NaN or -inf when the
+        connected capture time says there is no frame yet."""
+        if self._capture_times.HasValue(context):
+            return float(np.max(self._capture_times.Eval(context)))
         if self._capture_time.HasValue(context):
             return float(self._capture_time.Eval(context)[0])
         return context.get_time() - self._latency
@@ -189,13 +207,19 @@ class BallEstimatorSystem(LeafSystem):
 
     def _step(self, context, state) -> None:
         t_frame = self.frame_time(context)
-        if self._capture_time.HasValue(context):
+        stamped = self._capture_time.HasValue(context) or self._capture_times.HasValue(context)
+        if stamped:
             last = context.get_discrete_state(self._last_capture).get_value()[0]
             if not np.isfinite(t_frame) or t_frame <= last:
                 return  # no frame yet, or the same pair again: nothing new to measure
             state.get_mutable_discrete_state(self._last_capture).set_value([t_frame])
         # ``state`` is Drake's copy of this system's state for the update: step it in place.
         tracker = state.get_mutable_abstract_state(self._state).get_value()
+        if self._capture_times.HasValue(context):
+            t_left, t_right = (float(t) for t in self._capture_times.Eval(context))
+            left, right = self._detections.Eval(context)
+            tracker.step_stereo(self._rig, t_left, left, t_right, right, self._tri)
+            return
         tracker.step(t_frame, self.get_input_port(0).Eval(context))
 
     def _tracker(self, context) -> BallTracker:
@@ -267,6 +291,7 @@ def add_perception(
     detections_port: OutputPort | None = None,
     meter=None,
     triangulation: TriangulationConfig | None = None,
+    capture_times_port: OutputPort | None = None,
 ) -> dict[str, LeafSystem]:
     """Wire detector -> triangulator -> estimator -> hit predictor to the given image output
     ports (keyed ``camera_left.rgb_image`` / ``camera_right.rgb_image``), or, with
@@ -275,18 +300,28 @@ def add_perception(
 
     ``capture_time_port`` (the hardware plant's ``stereo.capture_time``, diagram clock) stamps
     each measurement with its frame's mid-exposure time; without it the estimator uses its
-    update time minus ``camera_latency_s`` (s). ``meter`` (a ``CpuMeter``) records each
-    system's thread CPU time. ``triangulation``: the triangulator's pixel noise and gates
-    (default: ``TriangulationConfig.for_rig(rig)``, the measured detector error with the rig's
-    calibration RMS)."""
+    update time minus ``camera_latency_s`` (s). ``capture_times_port`` (the hardware plant's
+    ``stereo.capture_times``) instead: each camera's time, the estimator pairing the detections
+    itself across the skew (the triangulator system is then not on the estimator's path).
+    ``meter`` (a ``CpuMeter``) records each system's thread CPU time. ``triangulation``: the
+    triangulator's pixel noise and gates (default: ``TriangulationConfig.for_rig(rig)``, the
+    measured detector error with the rig's calibration RMS)."""
     if (image_ports is None) == (detections_port is None):
         raise ValueError("add_perception needs image ports or a detections port (one of them)")
     systems: dict[str, LeafSystem] = {}
+    if capture_time_port is not None and capture_times_port is not None:
+        raise ValueError("add_perception takes capture_time_port or capture_times_port, not both")
     tri = builder.AddSystem(TriangulatorSystem(rig, triangulation, meter=meter))
     tri.set_name("triangulator")
     est = builder.AddSystem(
         BallEstimatorSystem(
-            rig, params, bounce, offset_s=offset_s, camera_latency_s=camera_latency_s, meter=meter
+            rig,
+            params,
+            bounce,
+            offset_s=offset_s,
+            camera_latency_s=camera_latency_s,
+            meter=meter,
+            triangulation=tri.config,
         )
     )
     est.set_name("ball_estimator")
@@ -298,10 +333,12 @@ def add_perception(
         for name, port in image_ports.items():
             builder.Connect(port, det.GetInputPort(name))
         builder.Connect(est.GetOutputPort("rois"), det.GetInputPort("rois"))
-        builder.Connect(det.GetOutputPort("detections"), tri.GetInputPort("detections"))
+        detections_port = det.GetOutputPort("detections")
         systems["detector"] = det
-    else:
-        builder.Connect(detections_port, tri.GetInputPort("detections"))
+    builder.Connect(detections_port, tri.GetInputPort("detections"))
+    if capture_times_port is not None:
+        builder.Connect(detections_port, est.GetInputPort("detections"))
+        builder.Connect(capture_times_port, est.GetInputPort("capture_times"))
     builder.Connect(tri.GetOutputPort("ball_points"), est.GetInputPort("ball_points"))
     builder.Connect(est.GetOutputPort("ball_estimate"), hit.GetInputPort("ball_estimate"))
     if capture_time_port is not None:

@@ -15,6 +15,8 @@ camera_right.rgb_image    output    ImageRgba8U (``cameras="rendered"``)
 stereo.detections         output    (left, right) Detection lists (``cameras="fast"``)
 stereo.capture_time       output    mid-exposure time of the frame shown (s), with
                                     ``export_capture_time`` as on the hardware plant
+stereo.capture_times      output    each camera's (2, s): both the same, the simulated cameras
+                                    expose together (with ``export_capture_time``)
 ball.state_truth          output    the true ball (p_TB, v_TB, w_B: 9), ground truth for
                                     evaluation only: the controller never reads it
 ========================  ========  ===================================================
@@ -186,6 +188,20 @@ class BallGeometry(LeafSystem):
         poses.set_value(self._fid, RigidTransform(self.get_input_port(0).Eval(context)[:3]))
 
 
+class PairTimes(LeafSystem):
+    """``stereo.capture_times`` of cameras that expose together: (t, t) from the pair's
+    ``stereo.capture_time`` (the hardware plant's port, for the same estimator wiring)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._t = self.DeclareVectorInputPort("stereo.capture_time", 1)
+        self.DeclareVectorOutputPort(
+            "stereo.capture_times",
+            2,
+            lambda c, out: out.SetFromVector(np.repeat(self._t.Eval(c), 2)),
+        )
+
+
 class ClockOutput(LeafSystem):
     """``stereo.capture_time`` of cameras that render at the context time: the time itself."""
 
@@ -322,6 +338,9 @@ def build_simulated_plant(
             capture_time = builder.AddNamedSystem("capture_clock", ClockOutput()).get_output_port()
     if config.export_capture_time:
         builder.ExportOutput(capture_time, "stereo.capture_time")
+        pair = builder.AddNamedSystem("capture_pair", PairTimes())
+        builder.Connect(capture_time, pair.get_input_port())
+        builder.ExportOutput(pair.get_output_port(), "stereo.capture_times")
     builder.ExportOutput(truth, "ball.state_truth")
     visualizer = None
     if meshcat is not None:

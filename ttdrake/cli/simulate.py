@@ -123,6 +123,8 @@ def run_on_robot(args: argparse.Namespace, scenario, run_args: dict) -> int:
             CaptureSource(run_args["camera_right"], fps=rig.right.rate_hz),
             trigger=run_args["trigger"],
             rig=rig,
+            # up to a frame apart: the estimator pairs across the skew (stereo.capture_times)
+            max_skew_s=1.0 / rig.left.rate_hz,
         )
     except OSError as exc:
         print(f"ttdrake simulate: a camera did not open: {exc}", file=sys.stderr)
