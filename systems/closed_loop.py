@@ -112,6 +112,10 @@ class ClosedLoop:
         after :meth:`clear_logs` (the plan records and traces of the last ball are not state the
         next ball reads, and they are most of the bytes)."""
         ctx = self.context
+        if ctx.num_continuous_states():  # a system added with continuous state is not covered
+            raise ValueError(
+                f"snapshot: the diagram has {ctx.num_continuous_states()} continuous states"
+            )
         abstract = ctx.get_state().get_abstract_state()
         return {
             "time": float(ctx.get_time()),

@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 from pydrake.geometry import Meshcat
 
+from ttdrake.config.loader import to_plain
 from ttdrake.kinematics.robot import build_robot_model
 from ttdrake.learning.aprg import AprgAgent, AprgConfig
 from ttdrake.learning.loop import collapsed
@@ -233,18 +234,20 @@ def run_simulation(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
-    if identity is None:
-        identity = {
-            "command": "simulate",
-            "scenario": scenario,
-            "world": plant_config.world,
-            "cameras": plant_config.cameras,
-            "plant_seed": plant_config.seed,
-            "seed": seed,
-            "gap_s": gap_s,
-            "agent": asdict(agent.config),
-            "controller": None if controller_config is None else asdict(controller_config),
-        }
+    if identity is None:  # plain JSON values (numpy arrays in a config become lists)
+        identity = to_plain(
+            {
+                "command": "simulate",
+                "scenario": scenario,
+                "world": plant_config.world,
+                "cameras": plant_config.cameras,
+                "plant_seed": plant_config.seed,
+                "seed": seed,
+                "gap_s": gap_s,
+                "agent": asdict(agent.config),
+                "controller": None if controller_config is None else asdict(controller_config),
+            }
+        )
 
     robot = build_robot_model()  # the racket tracking error and the collision query
     loop = build_simulated_loop(agent, plant_config, controller_config)
