@@ -40,7 +40,7 @@ import numpy as np
 
 from ttdrake.estimation.camera_model import StereoRig
 from ttdrake.learning.aprg import AprgAgent
-from ttdrake.learning.run_log import RunLog
+from ttdrake.learning.run_log import LOG_FILE, RunLog
 from ttdrake.systems.closed_loop import BallDraw, build_hardware_loop
 from ttdrake.systems.controller import ControllerConfig
 from ttdrake.systems.episodes import EpisodeResult, run_episode
@@ -148,7 +148,8 @@ def run_hardware(
     Stop=1); ``cameras``: a ``StereoCameraDriver``; ``plant_config``: ``HardwarePlantConfig``.
     ``realtime_rate`` 1.0 on the robot (None with a lock-step emulator). Each ball waits
     ``max_flight_s`` for its ball (a ball machine or a person serves; the goal is the
-    controller's). Raises NoController or ReadyPoseError before anything is commanded."""
+    controller's). Raises NoController or ReadyPoseError before anything is commanded, and
+    FileExistsError where ``out_dir`` already holds a session's episode log."""
     from ttdrake.hardware.plant import build_hardware_plant
 
     if episodes < 1:
@@ -171,6 +172,12 @@ def run_hardware(
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
+        log_path = out / LOG_FILE
+        if log_path.exists() and log_path.stat().st_size > 0:
+            # a session's balls cost time on the robot: never overwrite them
+            raise FileExistsError(
+                f"{log_path} holds an earlier session's balls: use another folder"
+            )
         q_start = _wait_for_controller(driver, safety.connect_timeout_s)
         check_ready_pose(q_start, np.asarray(config.planner.q_ready), safety.ready_tolerance_rad)
         say("at the ready pose: starting")

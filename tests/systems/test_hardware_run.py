@@ -224,3 +224,20 @@ def test_ttdrake_simulate_on_the_robot_refuses_what_is_not_safe_or_not_there(
     assert main([*slow, *videos]) == 2  # no controller sends
     captured = capsys.readouterr()
     assert "speed override 10 %" in captured.out and "RSI_ON" in captured.err
+
+
+def test_a_folder_with_an_earlier_sessions_balls_is_refused_and_the_driver_closed(tmp_path):
+    class Stub:
+        address = ("127.0.0.1", 0)
+        closed = False
+
+        def close(self):
+            self.closed = True
+
+    (tmp_path / "episodes.jsonl").write_text('{"index": 0}\n')
+    driver, cameras = Stub(), Stub()
+    rig = default_stereo_rig(640, 512, FPS)
+    with pytest.raises(FileExistsError, match="earlier session's balls"):
+        run_hardware(tmp_path, 1, driver, cameras, None, rig, ControllerConfig(), None, say=len)
+    assert driver.closed and cameras.closed
+    assert (tmp_path / "episodes.jsonl").read_text() == '{"index": 0}\n'

@@ -151,7 +151,7 @@ def run_on_robot(args: argparse.Namespace, scenario, run_args: dict) -> int:
             say=lambda line: print(line, flush=True),
             progress=progress,
         )
-    except (NoController, ReadyPoseError) as exc:
+    except (NoController, ReadyPoseError, FileExistsError) as exc:
         print(f"ttdrake simulate: {exc}", file=sys.stderr)
         return 2
     played = len(session.results)
