@@ -17,6 +17,11 @@ paper's world (elastic bounces), 120 balls, seed 0 (the realistic world, ``--wor
 learns poorly in the closed loop: see the README). Every setting is a field of the typed scenario
 (``ttdrake.config.scenario``): a scenario file, the options above as shorthands, ``--set
 path.to.field=value`` for any field; the resolved scenario is written to ``config.yaml``.
+
+``--plant hardware`` runs the same controller on the KR6 over RSI and the cameras of
+``plant.hardware``, after a safety preamble (``ttdrake.systems.hardware_run``: the speed
+override ``robot.speed_scale``, full speed only with ``--full-speed``; the arm checked at the
+ready pose before any command; Ctrl-C ramps the arm to rest and sends Stop).
 """
 
 from __future__ import annotations
