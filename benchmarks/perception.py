@@ -56,6 +56,7 @@ from ttdrake.estimation.triangulation import (  # noqa: E402
     triangulate,
     triangulate_pair,
 )
+from ttdrake.learning.run_log import write_text_atomic  # noqa: E402
 from ttdrake.physics.table import BALL_RADIUS  # noqa: E402
 from ttdrake.systems.camera_sim import HIDDEN, SceneRenderer  # noqa: E402
 
@@ -333,9 +334,7 @@ def _realistic(args: argparse.Namespace) -> int:
     result = json.loads(args.out.read_text()) if args.out.is_file() else {}
     result["realistic"] = realistic
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_name(args.out.name + ".tmp")
-    tmp.write_text(json.dumps(result, indent=2))
-    os.replace(tmp, args.out)
+    write_text_atomic(args.out, json.dumps(result, indent=2))
     for rate, figures in realistic.items():
         shown = {k: v for k, v in figures.items() if k not in ("per_flight", "setup")}
         print(rate, "fps:", json.dumps(shown, indent=2))

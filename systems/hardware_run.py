@@ -197,9 +197,7 @@ def run_hardware(
                 )
                 log.append(result.to_json())
                 results.append(result)
-                tmp = out / (AGENT_FILE + ".tmp")
-                agent.save(tmp)
-                tmp.replace(out / AGENT_FILE)
+                agent.save(out / AGENT_FILE)  # atomic
                 if progress is not None:
                     progress(result, results)
     except KeyboardInterrupt:

@@ -40,7 +40,7 @@ from ttdrake.config.loader import to_plain
 from ttdrake.kinematics.robot import build_robot_model
 from ttdrake.learning.aprg import AprgAgent, AprgConfig
 from ttdrake.learning.loop import collapsed
-from ttdrake.learning.run_log import CHECKPOINT_FILE, RunLog
+from ttdrake.learning.run_log import CHECKPOINT_FILE, RunLog, write_text_atomic
 from ttdrake.learning.tuned import aprg_config, tuned_config
 from ttdrake.scenarios import make_scenario
 from ttdrake.systems.closed_loop import ScenarioBalls, build_simulated_loop
@@ -168,12 +168,6 @@ def plot_learning_curve(
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
 
 
 def run_simulation(
@@ -306,9 +300,7 @@ def run_simulation(
             log.checkpoint(state, next_episode=i + 1)
 
     files["agent"] = out / AGENT_FILE
-    tmp = out / (AGENT_FILE + ".tmp")
-    agent.save(tmp)
-    tmp.replace(files["agent"])
+    agent.save(files["agent"])  # atomic
     title = f"ttdrake simulate: APRG on '{scenario}', {plant_config.world} world, closed loop"
     files["curve"] = out / CURVE_FILE
     plot_learning_curve(results, files["curve"], title, agent.config.warmup)
@@ -330,7 +322,7 @@ def run_simulation(
         "files": {k: str(v) for k, v in files.items()},
     }
     files["summary"] = out / SUMMARY_FILE
-    _write_atomic(files["summary"], json.dumps(summary, indent=2) + "\n")
+    write_text_atomic(files["summary"], json.dumps(summary, indent=2) + "\n")
     return SimulationRun(results=results, summary=summary, agent=agent, files=files)
 
 

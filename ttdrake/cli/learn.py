@@ -101,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
     from ttdrake.config.scenario import dump_scenario
     from ttdrake.learning.env import make_problem
     from ttdrake.learning.loop import BALL_SEED_OFFSET, run_learning
-    from ttdrake.learning.run_log import RunLog, RunLogError, write_atomic, write_text_atomic
+    from ttdrake.learning.run_log import RunLog, RunLogError, write_text_atomic
 
     torch.set_num_threads(1)
     # A torch op without a deterministic implementation raises instead of varying between runs
@@ -155,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
         resume=args.resume,
         identity=identity,
     )
-    write_atomic(out / "agent.pt", lambda handle: torch.save(agent.state_dict(), handle))
+    agent.save(out / "agent.pt")
     write_text_atomic(out / "history.json", json.dumps(hist.to_json()))
     final = hist.last(min(50, args.episodes))
     print(

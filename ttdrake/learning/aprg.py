@@ -56,6 +56,7 @@ from ttdrake.learning.problem import (
     scale_state,
 )
 from ttdrake.learning.reward import HEIGHT_WEIGHT
+from ttdrake.learning.run_log import write_atomic
 from ttdrake.physics.table import BALL_RADIUS
 
 # Scaling of the critic's targets: (landing x - 2.2) / 0.5, landing y / 0.5, h / 0.3.
@@ -527,8 +528,9 @@ class AprgAgent:
 
     def save(self, path: str | Path) -> None:
         """Write ``state_dict`` (weights, config, optimiser states, buffer, generators) to one
-        file (torch format)."""
-        torch.save(self.state_dict(), Path(path))
+        file (torch format), atomically (``run_log.write_atomic``): a kill leaves the old file
+        or the new one."""
+        write_atomic(path, lambda handle: torch.save(self.state_dict(), handle))
 
     @classmethod
     def load(cls, path: str | Path) -> AprgAgent:
