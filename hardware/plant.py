@@ -23,15 +23,18 @@ plant's :class:`CaptureClockSystem` maps the frame pair's capture time back onto
 clock with that same offset (the arm system's ``arm.clock_offset`` output), so the
 estimator's measurement times, the hit prediction and the commands share one clock. Its output
 ``stereo.capture_time`` (s, diagram clock; the mean of the left and right capture times, -inf
-before the first pair) goes to ``BallEstimatorSystem``'s ``capture_time`` input
-(``add_perception(..., capture_time_port=...)``).
+before the first pair) can go to ``BallEstimatorSystem``'s ``capture_time`` input
+(``add_perception(..., capture_time_port=...)``); ``stereo.capture_times`` (each camera's) to
+its ``capture_times`` input, where the estimator pairs the frames across their skew (what the
+controller wires when the plant exports it).
 
 Port decision: ARCHITECTURE.md fixes the plant's ports as identical for the simulated and the
 hardware plant (the images carry capture timestamps on hardware), and the controller side must
 not be able to tell the two apart. So :func:`build_hardware_plant` exports exactly the table
-above by default; ``export_capture_time=True`` adds ``stereo.capture_time``
-(:data:`HARDWARE_PLANT_TIMING_OUTPUTS`) for a controller that compensates the camera latency, and a
-caller of :func:`add_hardware_plant` can connect ``HardwarePlant.capture_time`` directly. The
+above by default; ``export_capture_time=True`` adds ``stereo.capture_time`` and
+``stereo.capture_times`` (:data:`HARDWARE_PLANT_TIMING_OUTPUTS`) for a controller that
+compensates the camera latency and the cameras' skew, and a caller of :func:`add_hardware_plant`
+can connect ``HardwarePlant.clock``'s ports directly. The
 simulated cameras need no such port: they render mid-exposure at the context time. The command
 latency is not a port either: give ``LatencyConfig.command_latency_s`` to the StrokePlannerSystem.
 

@@ -22,7 +22,7 @@ import numpy as np
 import reference_flight as rf
 
 from ttdrake.estimation.camera_model import CameraModel, StereoRig
-from ttdrake.estimation.detection import Detection, DetectorConfig, _orange_mask_u8
+from ttdrake.estimation.detection import Detection, DetectorConfig, _orange_mask_u8, hsv_window
 from ttdrake.estimation.ekf import BallEKF
 from ttdrake.estimation.hit_prediction import HitPrediction, _on_plane
 from ttdrake.estimation.spin_fit import (
@@ -261,12 +261,10 @@ def refine_reference(
 ) -> Detection | None:
     """``refine`` with cv2 components and numpy weights: the blob nearest (u, v) within the
     window of half size ``half`` px, or None."""
-    H, W = image.shape[:2]
-    u0, v0 = max(int(u) - half, 0), max(int(v) - half, 0)
-    u1, v1 = min(int(u) + half + 1, W), min(int(v) + half + 1, H)
-    if u1 - u0 < 3 or v1 - v0 < 3:
+    window = hsv_window(image, u, v, half)  # the window is the library's: the blob is the test
+    if window is None:
         return None
-    hsv = cv2.cvtColor(image[v0:v1, u0:u1], cv2.COLOR_RGB2HSV)
+    hsv, u0, v0 = window
     mask = _orange_mask_u8(hsv, cfg)
     if cv2.countNonZero(mask) < cfg.min_area_px:
         return None  # no blob can be large enough (most windows on noise end here)

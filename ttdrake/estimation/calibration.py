@@ -5,8 +5,6 @@
   the right camera's pose relative to the left (``cv2.stereoCalibrate`` with the intrinsics
   fixed). Frame conventions: ``R_RL``, ``p_RL`` map a point from the left camera frame L to the
   right camera frame R (p_R = R_RL p_L + p_RL), which is OpenCV's (R, T).
-- :func:`camera_pose_in_table`: X_TC from a board lying at a known pose in T (a marker on the
-  table), by ``cv2.solvePnP`` on its corners with the calibrated intrinsics.
 - :func:`rig_pose_in_table`: the stereo pair's pose in T from boards lying at several known poses
   on the table, seen by either camera: one least-squares fit of X_TL to every corner's
   reprojection in both cameras, the right camera held at the stereo extrinsics. Why: one board
@@ -110,27 +108,6 @@ def calibrate_stereo(
         rms_stereo_px=float(rms_s),
         image_size=tuple(image_size),
     )
-
-
-def camera_pose_in_table(
-    K: np.ndarray,
-    dist: np.ndarray,
-    corners: np.ndarray,
-    board: Checkerboard,
-    R_TF: np.ndarray,
-    p_TF: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
-    """(R_TC, p_TC) of a camera that sees the board F lying at the known pose (R_TF, p_TF)."""
-    ok, rvec, tvec = cv2.solvePnP(
-        board.object_points(), corners.astype(np.float64), K, dist, flags=cv2.SOLVEPNP_ITERATIVE
-    )
-    if not ok:
-        raise RuntimeError("solvePnP failed")
-    R_CF, _ = cv2.Rodrigues(rvec)
-    p_CF = tvec.ravel()
-    R_TC = R_TF @ R_CF.T
-    p_TC = p_TF - R_TC @ p_CF
-    return R_TC, p_TC
 
 
 def rig_pose_in_table(

@@ -71,6 +71,19 @@ def _orange_mask_u8(hsv: np.ndarray, cfg: DetectorConfig) -> np.ndarray:
     return low
 
 
+def hsv_window(
+    image: np.ndarray, u: float, v: float, half: int
+) -> tuple[np.ndarray, int, int] | None:
+    """The HSV pixels (cv2) of the window of half size ``half`` px around (u, v), clipped to the
+    image, with its corner (u0, v0); None where fewer than 3 x 3 pixels remain."""
+    H, W = image.shape[:2]
+    u0, v0 = max(int(u) - half, 0), max(int(v) - half, 0)
+    u1, v1 = min(int(u) + half + 1, W), min(int(v) + half + 1, H)
+    if u1 - u0 < 3 or v1 - v0 < 3:
+        return None
+    return cv2.cvtColor(image[v0:v1, u0:u1], cv2.COLOR_RGB2HSV), u0, v0
+
+
 def refine(
     image: np.ndarray, u: float, v: float, half: int, cfg: DetectorConfig
 ) -> Detection | None:
@@ -78,12 +91,10 @@ def refine(
     window comes from cv2; the mask, components and centroid from
     ``detection_kernels.refine_blob`` (the computation of ``refine_reference`` in
     tests/estimation/references.py: cv2 components and numpy weights)."""
-    H, W = image.shape[:2]
-    u0, v0 = max(int(u) - half, 0), max(int(v) - half, 0)
-    u1, v1 = min(int(u) + half + 1, W), min(int(v) + half + 1, H)
-    if u1 - u0 < 3 or v1 - v0 < 3:
+    window = hsv_window(image, u, v, half)
+    if window is None:
         return None
-    hsv = cv2.cvtColor(image[v0:v1, u0:u1], cv2.COLOR_RGB2HSV)
+    hsv, u0, v0 = window
     out = np.empty(3)
     if not dk.refine_blob(hsv, u - u0, v - v0, _thresholds(cfg), out):
         return None
