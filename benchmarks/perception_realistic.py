@@ -66,6 +66,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from ttdrake.cli.calibrate import TABLE_PLACES, calibrate_directory, simulate_images
@@ -118,23 +119,13 @@ TARGETS: dict[str, dict[str, tuple[float | None, float | None]]] = {
 # -- the rig -------------------------------------------------------------------------------------
 
 
-def _rotation(axis_angle: np.ndarray) -> np.ndarray:
-    """Rotation matrix of a rotation vector (rad), Rodrigues' formula."""
-    angle = float(np.linalg.norm(axis_angle))
-    if angle == 0.0:
-        return np.eye(3)
-    k = axis_angle / angle
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * K @ K
-
-
 def perturbed_rig(nominal: StereoRig, rng: np.random.Generator) -> StereoRig:
     """The cameras that really hang there: each nominal camera shifted, turned and with its
     focal length changed (module docstring); distortion and principal point kept."""
     cams = []
     for cam in nominal.cameras:
         axis = rng.normal(size=3)
-        turn = _rotation(axis / np.linalg.norm(axis) * RIG_TURN_RAD)
+        turn = cv2.Rodrigues(axis / np.linalg.norm(axis) * RIG_TURN_RAD)[0]  # rotation vector
         scale = 1.0 + rng.uniform(-RIG_FOCAL_SCALE, RIG_FOCAL_SCALE)
         cams.append(
             dataclasses.replace(

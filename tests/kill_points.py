@@ -5,7 +5,8 @@
 (nothing written yet), then each time ``steps`` balls past the previous kill's log plus a delay
 (mid-episode, mid-line, mid-checkpoint: wherever it falls). A resumed run first cuts its log
 back to its checkpoint, so reaching the target means it logged a ball of its own. Returns the
-log's line count after each kill (0 first)."""
+log's line count after each kill (0 first). ``assert_same_agent`` compares the agents such runs
+end with."""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import torch
 
 
 def log_lines(folder: Path) -> int:
@@ -52,3 +54,19 @@ def kill_at_random_points(
         proc.stderr.close()
         killed_at.append(log_lines(run))
     return killed_at
+
+
+def assert_same_agent(a: dict, b: dict, episodes: int) -> None:
+    """Every tensor of the weights and the optimiser states, the buffer and the counters."""
+    for net in ("critic", "actor"):
+        assert a[net].keys() == b[net].keys()
+        for name in a[net]:
+            assert torch.equal(a[net][name], b[net][name]), (net, name)
+    for opt in ("critic_opt", "actor_opt"):
+        for k, state in a[opt]["state"].items():
+            for name, value in state.items():
+                assert torch.equal(value, b[opt]["state"][k][name]), (opt, k, name)
+    for field, value in a["buffer"].items():
+        np.testing.assert_array_equal(value, b["buffer"][field])
+    assert a["episodes_seen"] == b["episodes_seen"] == episodes
+    assert a["rngs"] == b["rngs"]

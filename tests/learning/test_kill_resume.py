@@ -6,7 +6,7 @@ import sys
 
 import numpy as np
 import torch
-from kill_points import kill_at_random_points, log_lines
+from kill_points import assert_same_agent, kill_at_random_points, log_lines
 
 from ttdrake.learning.aprg import AprgAgent, AprgConfig
 from ttdrake.learning.env import EnvConfig, make_problem
@@ -32,22 +32,6 @@ LEARN = [
     "--set",
     "actor_steps=3",
 ]
-
-
-def assert_same_agent(a: dict, b: dict) -> None:
-    """Every tensor of the weights and the optimiser states, the buffer and the counters."""
-    for net in ("critic", "actor"):
-        assert a[net].keys() == b[net].keys()
-        for name in a[net]:
-            assert torch.equal(a[net][name], b[net][name]), (net, name)
-    for opt in ("critic_opt", "actor_opt"):
-        for k, state in a[opt]["state"].items():
-            for name, value in state.items():
-                assert torch.equal(value, b[opt]["state"][k][name]), (opt, k, name)
-    for field, value in a["buffer"].items():
-        np.testing.assert_array_equal(value, b["buffer"][field])
-    assert a["episodes_seen"] == b["episodes_seen"] == BALLS
-    assert a["rngs"] == b["rngs"]
 
 
 def test_ttdrake_learn_killed_at_random_points_resumes_to_the_uninterrupted_run(tmp_path):
@@ -88,7 +72,7 @@ def test_ttdrake_learn_killed_at_random_points_resumes_to_the_uninterrupted_run(
     assert [r["episode"] for r in records] == list(range(BALLS)) and not torn
     a = torch.load(run / "agent.pt", weights_only=False)
     b = torch.load(ref / "agent.pt", weights_only=False)
-    assert_same_agent(a, b)
+    assert_same_agent(a, b, BALLS)
     assert AprgAgent.load(run / "agent.pt").episodes_seen == BALLS
 
 

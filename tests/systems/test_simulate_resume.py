@@ -10,8 +10,7 @@ import sys
 
 import numpy as np
 import pytest
-import torch
-from kill_points import kill_at_random_points
+from kill_points import assert_same_agent, kill_at_random_points
 
 from ttdrake.estimation.camera_model import default_stereo_rig
 from ttdrake.learning.aprg import AprgAgent
@@ -81,10 +80,10 @@ def test_ttdrake_simulate_killed_at_random_points_resumes_to_the_uninterrupted_r
     assert untimed(run) == untimed(ref)
     assert [json.loads(x)["index"] for x in untimed(run)] == list(range(BALLS))
     a, b = AprgAgent.load(run / "agent.pt"), AprgAgent.load(ref / "agent.pt")
-    assert a.episodes_seen == b.episodes_seen > 0
-    for net in ("critic", "actor"):
-        sa, sb = getattr(a, net).state_dict(), getattr(b, net).state_dict()
-        assert all(torch.equal(sa[k], sb[k]) for k in sa), net
+    learned = sum(r["learned"] for r in read_log(ref / "episodes.jsonl")[0])
+    assert learned > 0
+    # weights, optimiser states, buffer and generators; one observation per learned ball
+    assert_same_agent(a.state_dict(), b.state_dict(), learned)
     summary = json.loads((run / "summary.json").read_text())
     assert summary["episodes"] == BALLS
     assert (
