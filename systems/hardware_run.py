@@ -35,6 +35,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -140,6 +141,7 @@ def run_hardware(
     safety: SafetyConfig | None = None,
     realtime_rate: float | None = 1.0,
     max_flight_s: float = 3.0,
+    balls: Any = None,
     say: Callable[[str], None] = print,
     progress: Callable[[EpisodeResult, list[EpisodeResult]], None] | None = None,
 ) -> HardwareRun:
@@ -147,9 +149,11 @@ def run_hardware(
     docstring). ``driver``: a started ``RsiDriver`` (this function closes it: ramp to rest,
     Stop=1); ``cameras``: a ``StereoCameraDriver``; ``plant_config``: ``HardwarePlantConfig``.
     ``realtime_rate`` 1.0 on the robot (None with a lock-step emulator). Each ball waits
-    ``max_flight_s`` for its ball (a ball machine or a person serves; the goal is the
-    controller's). Raises NoController or ReadyPoseError before anything is commanded, and
-    FileExistsError where ``out_dir`` already holds a session's episode log."""
+    ``max_flight_s`` for its ball (a ball machine or a person serves). Ball i's goal is
+    ``balls.goal_at`` of it (``balls``: the scenario's distribution config, as in the
+    simulation; None: ``controller_config.goal`` for every ball). Raises NoController or
+    ReadyPoseError before anything is commanded, and FileExistsError where ``out_dir`` already
+    holds a session's episode log."""
     from ttdrake.hardware.plant import build_hardware_plant
 
     if episodes < 1:
@@ -187,11 +191,12 @@ def run_hardware(
         loop = build_hardware_loop(agent, plant, rig, config, realtime_rate=realtime_rate)
         if loop.controller.planner.planner.config.time_scale != safety.speed_override:
             raise RuntimeError("the speed override did not reach the planner")  # never: a guard
-        goal = np.asarray(config.goal, dtype=float)
         with RunLog(out) as log:
             log.start(resume=False, identity={"command": "hardware"})
             for i in range(episodes):
-                draw = BallDraw(index=i, goal=goal)  # the ball comes from the cell
+                # the ball comes from the cell; its goal from the scenario
+                goal = config.goal if balls is None else balls.goal_at(np.array([i]))[0]
+                draw = BallDraw(index=i, goal=np.asarray(goal, dtype=float))
                 result = run_episode(
                     loop, agent, draw, reward_source="tracker", max_flight_s=max_flight_s
                 )

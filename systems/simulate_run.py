@@ -32,6 +32,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from pydrake.geometry import Meshcat
@@ -177,6 +178,7 @@ def run_simulation(
     controller_config: ControllerConfig | None = None,
     agent: AprgAgent | AprgConfig | None = None,
     scenario: str = "serve",
+    balls: Any = None,
     seed: int = 0,
     gap_s: float = 0.5,
     record_episodes: Sequence[int] = (),
@@ -195,7 +197,9 @@ def run_simulation(
     ``SimPlantConfig(world="paper", seed=seed)``). ``controller_config``: None, the controller
     models the world it is in (``build_simulated_loop``). ``agent``: an agent to go on
     learning, a config for a new one, or None for :func:`default_agent_config` (``seed``).
-    ``seed``: the balls (episode i's from ``default_rng((seed, i))``). ``gap_s``: simulated
+    ``scenario``: the balls' scenario name, ``balls`` its distribution (a config of the name's
+    kind, ``ttdrake.scenarios.default_config``; None: the name's default). ``seed``: the balls
+    (episode i's from ``default_rng((seed, i))``). ``gap_s``: simulated
     time between a landing and the next launch. ``record_episodes`` (0-based) are recorded
     into ``record_path`` (HTML); ``meshcat`` is the server to draw in (None: one is started
     where needed); ``live`` draws every ball there as it is played. ``progress`` is called
@@ -233,6 +237,7 @@ def run_simulation(
             {
                 "command": "simulate",
                 "scenario": scenario,
+                "balls": None if balls is None else asdict(balls),
                 "world": plant_config.world,
                 "cameras": plant_config.cameras,
                 "plant_seed": plant_config.seed,
@@ -245,7 +250,7 @@ def run_simulation(
 
     robot = build_robot_model()  # the racket tracking error and the collision query
     loop = build_simulated_loop(agent, plant_config, controller_config)
-    balls = ScenarioBalls(make_scenario(scenario, physics=plant_config.world), seed)
+    source = ScenarioBalls(make_scenario(scenario, physics=plant_config.world, config=balls), seed)
     view = None
     if record or live:
         view = LoopMeshcat(loop, meshcat if meshcat is not None else Meshcat(), live=live)
@@ -278,7 +283,7 @@ def run_simulation(
         )
     with log:
         for i in range(point.next_episode, episodes):
-            draw = balls.draw(i)
+            draw = source.draw(i)
             if view is not None:
                 view.begin(i, draw.goal, record=i in record)
             result = run_episode(loop, agent, draw, learn=True, model=robot)

@@ -181,7 +181,8 @@ def _changed() -> Scenario:
 
 @pytest.mark.parametrize("changes", [False, True])
 def test_dump_then_load_is_equal(tmp_path, changes):
-    for s in (Scenario(), load_scenario(scenario_file("serve")), _changed()):
+    # resolved scenarios (load_scenario fills in world.balls: Scenario() leaves it to the name)
+    for s in (load_scenario(), load_scenario(scenario_file("serve")), _changed()):
         path = tmp_path / "config.yaml"
         text = dump_scenario(s, path, changes=changes)
         assert path.read_text() == text

@@ -179,8 +179,8 @@ def simulated_flights(n: int, seed: int) -> tuple[BallTrajectory, ...]:
 @functools.lru_cache(maxsize=4)
 def recorded_flights(path: str, n: int, seed: int) -> tuple[BallTrajectory, ...]:
     """Flights from n recorded states that reach the hitting plane legally, with one bounce."""
-    cfg = RecordedConfig(path=path, physics=PhysicsConfig.named("realistic"))
-    starts = RecordedRallies(cfg).pool_record
+    pool = RecordedRallies(RecordedConfig(path=path), physics=PhysicsConfig.named("realistic"))
+    starts = pool.pool_record
     rng = np.random.default_rng(seed)
     out = []
     for s in starts[rng.choice(len(starts), 2 * n, replace=False)]:

@@ -43,8 +43,8 @@ def drive_flights(n: int, seed: int) -> tuple[BallTrajectory, ...]:
 
 @functools.lru_cache(maxsize=2)
 def recorded_flights(path: str, n: int, seed: int) -> tuple[BallTrajectory, ...]:
-    cfg = RecordedConfig(path=path, physics=PhysicsConfig.named("realistic"))
-    starts = RecordedRallies(cfg).pool_record
+    pool = RecordedRallies(RecordedConfig(path=path), physics=PhysicsConfig.named("realistic"))
+    starts = pool.pool_record
     pick = starts[np.random.default_rng(seed).choice(len(starts), n, replace=False)]
     return tuple(simulate_flight(s[:3], s[3:6], s[6:9], PARAMS, REALISTIC, t_max=0.4) for s in pick)
 

@@ -6,6 +6,7 @@ and ends RSI with Stop."""
 from __future__ import annotations
 
 import _thread
+import json
 import signal
 import socket
 import threading
@@ -22,6 +23,8 @@ from ttdrake.hardware.rsi_driver import RsiDriver, RsiDriverConfig
 from ttdrake.hardware.rsi_emulator import EmulatorConfig, EmulatorProcess
 from ttdrake.kinematics.robot import Q_READY
 from ttdrake.learning.aprg import AprgAgent, AprgConfig
+from ttdrake.learning.run_log import LOG_FILE
+from ttdrake.scenarios.play import x_play_config
 from ttdrake.systems.controller import ControllerConfig
 from ttdrake.systems.hardware_run import (
     ReadyPoseError,
@@ -59,7 +62,9 @@ def serve_videos(tmp_path_factory):
     return tmp, rig, t_hit, goal
 
 
-def session(tmp_path, videos, q_start, interrupt_after_s=None, safety=None, goal=(2.0, 0.0)):
+def session(
+    tmp_path, videos, q_start, interrupt_after_s=None, safety=None, goal=(2.0, 0.0), balls=None
+):
     folder, rig = videos[:2]
     cameras = StereoCameraDriver(
         CaptureSource(folder / "camera_left.avi", fps=FPS, t_origin=0.0),
@@ -96,6 +101,7 @@ def session(tmp_path, videos, q_start, interrupt_after_s=None, safety=None, goal
             safety=safety,
             realtime_rate=None,
             max_flight_s=1.0,
+            balls=balls,
             say=said.append,
         )
         error = None
@@ -158,6 +164,17 @@ def test_the_speed_override_is_the_planners_time_scale(tmp_path, empty_videos):
     assert error is None and run.interrupted and run.time_scale == 0.5
     assert any("speed override 50 %" in line for line in said)
     np.testing.assert_allclose(run.q_start, q, atol=1e-6)
+    assert report.ended == "stop"
+
+
+def test_each_balls_goal_is_the_scenarios(tmp_path, empty_videos):
+    # X-play alternates its goals by ball on the robot as in the simulation (no ball comes:
+    # each ball waits max_flight_s and is logged unseen, with its goal)
+    run, error, report, said, _ = session(tmp_path, empty_videos, Q_READY, balls=x_play_config())
+    assert error is None and not run.interrupted, said
+    assert [r.goal for r in run.results] == [[2.2, -0.3], [2.2, 0.3]]
+    logged = [json.loads(line)["goal"] for line in (tmp_path / LOG_FILE).read_text().splitlines()]
+    assert logged == [[2.2, -0.3], [2.2, 0.3]]
     assert report.ended == "stop"
 
 

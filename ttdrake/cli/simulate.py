@@ -153,6 +153,7 @@ def run_on_robot(args: argparse.Namespace, scenario, run_args: dict) -> int:
             run_args["controller_config"],
             AprgAgent(run_args["agent"]),
             safety=safety,
+            balls=run_args["balls"],
             say=lambda line: print(line, flush=True),
             progress=progress,
         )

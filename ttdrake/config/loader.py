@@ -305,11 +305,17 @@ def _rebuild(obj: Any, path: str, sources: list[Source]) -> Any:
 
 def _blame(path: str, names: list[str], message: str, sources: list[Source]) -> tuple[str, str]:
     """The source and the field path to report a dataclass's validation error at: the field
-    its message names (preferring fields a source set), else the only field a source set."""
+    its message names that the latest source set (a file may list every field; the override
+    that broke it is the one to name), else the only field it names, else the only field a
+    source set."""
+    named = [n for n in names if re.search(rf"\b{re.escape(n)}\b", message)]
+    for where, paths in reversed(sources):
+        hit = [n for n in named if _join(path, n) in paths]
+        if hit:
+            return where, _join(path, hit[0]) if len(hit) == 1 else path
     everything = set().union(*(paths for _, paths in sources)) if sources else set()
     given = [n for n in names if _join(path, n) in everything]
-    named = [n for n in names if re.search(rf"\b{re.escape(n)}\b", message)]
-    pick = [n for n in named if n in given] or named or given
+    pick = named or given
     at = _join(path, pick[0]) if len(pick) == 1 else path
     for where, paths in reversed(sources):
         if at in paths or any(p.startswith(at + ".") for p in paths):

@@ -28,13 +28,14 @@ def scenario_to_run_args(scenario: Scenario) -> dict[str, Any]:
     ``run_simulation(out_dir, **scenario_to_run_args(scenario))``: ``episodes``,
     ``plant_config`` (``SimPlantConfig``: the world's bounce model, the rig, the simulated
     cameras and latencies, the ready pose as the RSI start, the guard's speed override),
-    ``controller_config``, ``agent`` (``AprgConfig``), ``scenario`` (the name) and ``seed``.
+    ``controller_config``, ``agent`` (``AprgConfig``), ``scenario`` (the name), ``balls``
+    (its distribution, ``world.balls`` resolved) and ``seed``.
 
     ``"hardware"``: ``rsi_config`` (``RsiDriverConfig``), ``hardware_plant_config``
     (``HardwarePlantConfig``), ``camera_left`` / ``camera_right`` (capture sources),
     ``trigger``, ``rig``, ``safety`` (``SafetyConfig``: the session's speed override is
-    ``robot.speed_scale``), ``controller_config``, ``agent``, ``scenario``, ``episodes``,
-    ``seed``.
+    ``robot.speed_scale``), ``controller_config``, ``agent``, ``scenario``, ``balls`` (the
+    goal of each ball is the distribution's), ``episodes``, ``seed``.
 
     ConfigError for what the closed loop cannot honour yet: a robot base other than
     ``kinematics.robot.X_TB`` (the plant and the planner weld the arm there) and a one-step
@@ -50,6 +51,7 @@ def scenario_to_run_args(scenario: Scenario) -> dict[str, Any]:
         controller_config=copy.deepcopy(scenario.controller),
         agent=copy.deepcopy(scenario.learning.agent),
         scenario=scenario.world.scenario,
+        balls=scenario.world.balls.resolved(scenario.world.scenario),
         seed=scenario.learning.seed,
     )
     if scenario.plant.kind == "sim":

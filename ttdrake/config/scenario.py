@@ -8,8 +8,10 @@ the library's own config dataclasses:
 ==============  ==========================================  =====================================
 section         type                                        what
 ==============  ==========================================  =====================================
-``world``       ``ttdrake.learning.env.EnvConfig``          incoming balls, the world's bounce
-                                                            model, the one-step world's noise
+``world``       ``ttdrake.learning.env.EnvConfig``          incoming balls (a scenario name and
+                                                            ``balls``, its distribution), the
+                                                            world's bounce model, the one-step
+                                                            world's noise
 ``cameras``     :class:`CamerasConfig`                      the stereo rig: a calibration file
                                                             or the default rig's resolution
 ``robot``       :class:`RobotConfig`                        base pose, ready pose, speed scale
@@ -33,6 +35,16 @@ source sets them: ``controller.planner.rsi_start`` (the RSI window's centre) fol
 follows ``plant.sim.latency`` and ``controller.seed`` (the policy's exploration draws) follows
 ``learning.seed`` (the controller models the world it is in, as
 ``build_simulated_loop`` does; setting them makes a mismatch, which is then a choice).
+
+The incoming balls: ``world.scenario`` names a scenario, which picks a kind of distribution and
+its default; ``world.balls`` (``ttdrake.scenarios.BallsConfig``) holds that kind's section
+(``serve``, ``play``, ``machine`` or ``recorded``: every launch interval, goal, machine setting,
+the recorded rallies' path and the hit window), the world's physics is ``world.bounce``. A
+source that sets part of the section is read over the name's default (``serve_v_play``'s
+placements stay when only ``serve_every`` is set); a source that names another scenario starts
+from that name's default (an earlier source's section is dropped); a section of another kind is
+an error. The resolved scenario holds the whole section, so a run's ``config.yaml`` states the
+distribution it drew from.
 
 Every error is one :class:`~ttdrake.config.loader.ConfigError` naming the source and the field
 (``serve.yaml: controller.planner.swing_min_s: ...``). The shipped files, one per name in
@@ -73,6 +85,14 @@ from ttdrake.kinematics.kr6 import NUM_JOINTS, Q_READY
 from ttdrake.kinematics.robot import BASE_X, BASE_Z
 from ttdrake.learning.aprg import AprgConfig
 from ttdrake.learning.env import EnvConfig
+from ttdrake.scenarios import (
+    BALL_KINDS,
+    SCENARIO_NAMES,
+    BallsConfig,
+    default_config,
+    scenario_kind,
+    wrong_section,
+)
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 PLANT_KINDS = ("sim", "hardware")
@@ -257,6 +277,7 @@ def load_scenario(
     sources: list[Source] = []
     ever: set[str] = set()
     for where, data in stages:
+        _prepare_balls(scenario.world, data, where)
         scenario = load_typed(Scenario, data, defaults=scenario, where=where, validate=False)
         paths = set_paths(data)
         _same(scenario, paths, where)
@@ -265,6 +286,10 @@ def load_scenario(
     for b, a in FOLLOWS:
         if b not in ever:
             _set(scenario, b, copy.deepcopy(_get(scenario, a)))
+    world = scenario.world
+    if world.scenario in SCENARIO_NAMES and world.balls.mismatch(world.scenario) is None:
+        # The whole distribution in the resolved scenario (and so in a run's config.yaml).
+        setattr(world.balls, scenario_kind(world.scenario), world.balls.resolved(world.scenario))
     try:
         scenario = validated(scenario, sources)
     except ConfigError as exc:
@@ -279,7 +304,8 @@ def load_scenario(
 
 def dump_scenario(scenario: Scenario, path: str | Path | None = None, changes: bool = False) -> str:
     """The scenario as YAML (``yaml_dump_typed``; with ``changes`` only what differs from
-    ``Scenario()``), written to ``path`` when given. ``load_scenario`` reads it back equal."""
+    ``Scenario()``), written to ``path`` when given. ``load_scenario`` reads a resolved scenario
+    (one it returned) back equal."""
     text = "# ttdrake scenario (ttdrake.config.scenario), resolved\n" + dump_typed(
         scenario, Scenario() if changes else None
     )
@@ -308,6 +334,30 @@ def _at_alias(exc: ConfigError, sources: list[Source]) -> ConfigError:
                 if where is not None:
                     return ConfigError(where, there, f"{exc.detail} (it is {here})")
     return exc
+
+
+def _prepare_balls(world: EnvConfig, data: Any, where: str) -> None:
+    """Ready ``world.balls`` for one source's ``data``: a source that names another scenario
+    starts from that name's distribution (an earlier source's section is dropped), and a
+    section the source sets is read over the name's default (``serve_v_play``'s placements
+    stay when only ``serve_every`` is set). A section of another kind is a ConfigError."""
+    section = data.get("world") if isinstance(data, dict) else None
+    if not isinstance(section, dict):
+        return
+    name = section.get("scenario", world.scenario)
+    if name not in SCENARIO_NAMES:
+        return  # load_typed's validation names the bad scenario
+    if name != world.scenario:
+        world.balls = BallsConfig()
+    balls = section.get("balls")
+    if not isinstance(balls, dict):
+        return
+    kind = scenario_kind(name)
+    for key, value in balls.items():
+        if key != kind and key in BALL_KINDS:
+            raise ConfigError(where, f"world.balls.{key}", wrong_section(key, name))
+        if key == kind and value is not None and getattr(world.balls, kind) is None:
+            setattr(world.balls, kind, default_config(name))
 
 
 def _same(scenario: Scenario, paths: set[str], where: str) -> None:

@@ -45,7 +45,7 @@ action in physical units (``executed_action``: the planner's accepted action wit
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import gymnasium as gym
@@ -53,6 +53,7 @@ import numpy as np
 
 from ttdrake.learning.problem import DEFAULT_PLAN_LEAD_S, Episodes, OneStepProblem
 from ttdrake.physics.config import PhysicsConfig
+from ttdrake.scenarios import SCENARIO_NAMES, BallsConfig, make_scenario
 
 
 @dataclass
@@ -60,6 +61,9 @@ class EnvConfig:
     """What the environment simulates (a scenario's ``world`` section)."""
 
     scenario: str = "serve"  # a name from ttdrake.scenarios.SCENARIO_NAMES
+    # the incoming balls' distribution: the section of the scenario's kind (None there: the
+    # name's default distribution)
+    balls: BallsConfig = field(default_factory=BallsConfig)
     bounce: str = "paper"  # bounce model: "paper" or "realistic"
     noise: str = "none"  # noise profile: "none" or "robot"
     step: float = 1e-3  # s, RK4 step of the physics
@@ -73,13 +77,15 @@ class EnvConfig:
 
     def __post_init__(self) -> None:
         from ttdrake.physics.bounce import bounce_model
-        from ttdrake.scenarios import SCENARIO_NAMES
         from ttdrake.scenarios.noise import NOISE_PROFILES
 
         if self.scenario not in SCENARIO_NAMES:
             raise ValueError(
                 f"unknown scenario {self.scenario!r}; known: {', '.join(SCENARIO_NAMES)}"
             )
+        why = self.balls.mismatch(self.scenario)
+        if why is not None:
+            raise ValueError(f"balls.{why}")
         bounce_model(self.bounce)  # a bad name raises here, with the known names
         if self.noise not in NOISE_PROFILES:
             raise ValueError(
@@ -93,13 +99,14 @@ class EnvConfig:
 
 def make_problem(config: EnvConfig) -> OneStepProblem:
     """The OneStepProblem an EnvConfig describes (names checked by their registries)."""
-    from ttdrake.scenarios import make_scenario
     from ttdrake.scenarios.noise import noise_profile
 
     physics = PhysicsConfig.named(config.bounce, step=config.step)
     noise = noise_profile(config.noise)
     return OneStepProblem(
-        scenario=make_scenario(config.scenario, physics=config.bounce),
+        scenario=make_scenario(
+            config.scenario, physics=config.bounce, config=config.balls.resolved(config.scenario)
+        ),
         physics=physics,
         noise=None if noise.is_zero else noise,
         executable=config.executable,

@@ -8,6 +8,7 @@ frame T, SI units; every draw comes from the generator passed in.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -34,6 +35,23 @@ class IncomingBalls:
         """(N, 9) where to put each ball into a simulation so that it arrives at its hitting
         state ``hit_time`` later: the launch, or for a recorded ball its recorded state."""
         return self.launch if self.start is None else self.start
+
+
+def cycled_goals(goals: Sequence[Sequence[float]], episode: np.ndarray) -> np.ndarray:
+    """The goals (M, 2) of the episode indices (M,) from a cycle of landing points (K, 2) (m,
+    x_T y_T): episode i gets goal i % K. Every scenario config's ``goal_at`` is this."""
+    cycle = np.asarray(goals, dtype=float).reshape(-1, 2)
+    return cycle[np.asarray(episode, dtype=np.int64) % cycle.shape[0]]
+
+
+class OneGoal:
+    """Mixin of a scenario config whose every ball has the one goal in its ``goal`` field."""
+
+    goal: list[float]  # m, the landing point (x_T, y_T)
+
+    def goal_at(self, episode: np.ndarray) -> np.ndarray:
+        """The goals (M, 2) of the episode indices (M,): the one goal."""
+        return cycled_goals([self.goal], episode)
 
 
 class Scenario(Protocol):

@@ -9,6 +9,8 @@ randomness comes from the generator passed to ``sample``.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from dataclasses import field
+from typing import Any
 
 import numpy as np
 
@@ -16,18 +18,36 @@ from ttdrake.physics.config import PhysicsConfig
 from ttdrake.scenarios.base import IncomingBalls
 from ttdrake.scenarios.legality import HitWindow, fly_to_hitting_plane
 
-# A (low, high) interval for a uniform draw; low == high gives a constant.
-Interval = tuple[float, float]
+# A [low, high] interval for a uniform draw; low == high gives a constant. A list, not a tuple,
+# so that the configs holding intervals load from YAML (``ttdrake.config.loader``).
+Interval = list[float]
 
 
-def check_interval(name: str, value: Interval) -> None:
-    """Raise ValueError unless ``value`` is a finite (low, high) pair with low <= high."""
+def span(low: float, high: float) -> Any:
+    """A dataclass field defaulting to the interval [low, high]."""
+    return field(default_factory=lambda: [float(low), float(high)])
+
+
+def check_interval(name: str, value: Any) -> Interval:
+    """``value`` as a finite [low, high] list with low <= high; ValueError otherwise."""
     try:
         low, high = (float(v) for v in value)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name} must be a (low, high) pair, got {value!r}") from exc
     if not (np.isfinite(low) and np.isfinite(high) and low <= high):
         raise ValueError(f"{name} must be finite with low <= high, got {value!r}")
+    return [low, high]
+
+
+def check_point(name: str, value: Any, n: int) -> list[float]:
+    """``value`` as ``n`` finite floats (a goal, a head position); ValueError otherwise."""
+    try:
+        point = [float(v) for v in value]
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be {n} numbers, got {value!r}") from exc
+    if len(point) != n or not np.all(np.isfinite(point)):
+        raise ValueError(f"{name} must be {n} finite numbers, got {value!r}")
+    return point
 
 
 def uniform(rng: np.random.Generator, interval: Interval, n: int) -> np.ndarray:
@@ -37,12 +57,20 @@ def uniform(rng: np.random.Generator, interval: Interval, n: int) -> np.ndarray:
 
 
 class LaunchScenario(ABC):
-    """Base of the simulated scenarios: subclasses say how to launch and where the goal is."""
+    """Base of the simulated scenarios: subclasses say how to launch and where the goal is.
 
-    name: str
-    physics: PhysicsConfig
-    window: HitWindow
+    ``config`` is the scenario's distribution (a dataclass with a ``window``), ``physics`` the
+    world's flight and bounce model (None: ``PhysicsConfig()``, the paper's bounces): the
+    physics belongs to the world, not to the distribution.
+    """
+
     max_rounds: int = 50  # redraw rounds before giving up (an acceptance rate near zero)
+
+    def __init__(self, config: Any, name: str, physics: PhysicsConfig | None = None) -> None:
+        self.config = config
+        self.name = name
+        self.physics = physics if physics is not None else PhysicsConfig()
+        self.window: HitWindow = config.window
 
     @abstractmethod
     def draw_launch(
@@ -51,9 +79,9 @@ class LaunchScenario(ABC):
         """Launch states (M, 9) for the episode indices (M,) and the bounces each must make on
         the opponent's half before the net (M,) (1 for a serve, 0 for a rally ball)."""
 
-    @abstractmethod
     def goal(self, episode: np.ndarray) -> np.ndarray:
         """The desired landing points (M, 2) (x_T, y_T in m) for the episode indices (M,)."""
+        return self.config.goal_at(episode)
 
     def sample(self, rng: np.random.Generator, n: int, start_index: int = 0) -> IncomingBalls:
         """``n`` legal incoming balls for episodes start_index .. start_index + n - 1."""

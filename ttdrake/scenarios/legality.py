@@ -25,7 +25,7 @@ from ttdrake.physics.simulate import fly_to_plane
 from ttdrake.physics.table import HIT_PLANE_X
 
 
-@dataclass(frozen=True)
+@dataclass
 class HitWindow:
     """Where a ball counts as hittable on the hitting plane (frame T, metres)."""
 

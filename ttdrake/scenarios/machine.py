@@ -23,18 +23,21 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ttdrake.physics.config import PhysicsConfig
-from ttdrake.scenarios.launch import LaunchScenario
+from ttdrake.scenarios.base import OneGoal
+from ttdrake.scenarios.launch import LaunchScenario, check_point
 from ttdrake.scenarios.legality import HitWindow
 
 
-@dataclass(frozen=True)
-class MachineConfig:
-    """A ball machine (frame T)."""
+@dataclass
+class MachineConfig(OneGoal):
+    """A ball machine's balls (frame T; the world's physics is not part of it)."""
 
-    head: tuple[float, float, float] = (3.05, 0.0, 0.30)  # m, launch point (x_T, y_T, z_T)
+    # m, launch point (x_T, y_T, z_T)
+    head: list[float] = field(default_factory=lambda: [3.05, 0.0, 0.30])
     speed: float = 6.5  # m/s, nominal launch speed
     elevation: float = 14.0  # deg, nominal launch direction above the horizontal
-    spin: tuple[float, float, float] = (0.0, -40.0, 0.0)  # rad/s, nominal w_B (w_y < 0: topspin)
+    # rad/s, nominal w_B (w_y < 0: topspin)
+    spin: list[float] = field(default_factory=lambda: [0.0, -40.0, 0.0])
     aim_x: float = 0.6  # m, x_T at which the aiming line reaches aim_y
     aim_y: float = 0.0  # m, y_T aimed at (the fixed spot, or the sweep's centre)
     sweep: float = 0.0  # m, half-width of the aim's sweep across y_T (0: fixed spot)
@@ -44,11 +47,13 @@ class MachineConfig:
     azimuth_std: float = 0.92  # deg, azimuth error
     spin_std: float = 5.0  # rad/s, error on each spin component
     head_std: float = 0.002  # m, launch point error on each axis
-    goal: tuple[float, float] = (2.4, 0.0)  # m, desired landing point (x_T, y_T)
-    physics: PhysicsConfig = field(default_factory=PhysicsConfig)  # flight and bounce model
+    goal: list[float] = field(default_factory=lambda: [2.4, 0.0])  # m, landing point (x_T, y_T)
     window: HitWindow = field(default_factory=HitWindow)  # hittable region on the hitting plane
 
     def __post_init__(self) -> None:
+        self.head = check_point("MachineConfig.head", self.head, 3)
+        self.spin = check_point("MachineConfig.spin", self.spin, 3)
+        self.goal = check_point("MachineConfig.goal", self.goal, 2)
         for name in ("speed_std", "elevation_std", "azimuth_std", "spin_std", "head_std", "sweep"):
             if not getattr(self, name) >= 0.0:
                 raise ValueError(f"MachineConfig.{name} must be >= 0, got {getattr(self, name)}")
@@ -71,11 +76,13 @@ def oscillating_config() -> MachineConfig:
 class BallMachine(LaunchScenario):
     """Incoming balls from a ball machine (one bounce, on the robot's half)."""
 
-    def __init__(self, config: MachineConfig | None = None, name: str = "machine_fixed") -> None:
-        self.config = config or MachineConfig()
-        self.name = name
-        self.physics = self.config.physics
-        self.window = self.config.window
+    def __init__(
+        self,
+        config: MachineConfig | None = None,
+        name: str = "machine_fixed",
+        physics: PhysicsConfig | None = None,
+    ) -> None:
+        super().__init__(config or MachineConfig(), name, physics)
 
     def aim(self, episode: np.ndarray) -> np.ndarray:
         """The aimed y_T (m) for the episode indices: a triangle wave of amplitude ``sweep``."""
@@ -104,6 +111,3 @@ class BallMachine(LaunchScenario):
         )
         w = np.asarray(c.spin, dtype=float) + c.spin_std * rng.standard_normal((n, 3))
         return np.concatenate([head, v, w], axis=1), np.zeros(n, dtype=np.int64)
-
-    def goal(self, episode: np.ndarray) -> np.ndarray:
-        return np.tile(np.asarray(self.config.goal, dtype=float), (episode.size, 1))

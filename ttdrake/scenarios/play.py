@@ -30,30 +30,39 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 
 from ttdrake.physics.config import PhysicsConfig
-from ttdrake.scenarios.launch import Interval, LaunchScenario, check_interval, uniform
+from ttdrake.scenarios.base import cycled_goals
+from ttdrake.scenarios.launch import (
+    Interval,
+    LaunchScenario,
+    check_interval,
+    check_point,
+    span,
+    uniform,
+)
 from ttdrake.scenarios.legality import HitWindow
 from ttdrake.scenarios.serve import ServeLaunch
 
 
-@dataclass(frozen=True)
+@dataclass
 class DriveLaunch:
     """Uniform launch intervals of the opponent's topspin drive (frame T)."""
 
-    x: Interval = (2.90, 3.30)  # m, contact point behind the opponent's end line (2.74)
-    y: Interval = (-0.30, 0.30)  # m, where the opponent stands across the table
-    z: Interval = (0.15, 0.40)  # m, above the table surface
-    v_x: Interval = (-7.0, -4.5)  # m/s, towards the robot
-    v_z: Interval = (1.0, 2.8)  # m/s, rising over the net (topspin brings it down)
-    placement: Interval = (-0.15, 0.15)  # m, offset of the aim around the placement centre
-    w_x: Interval = (-15.0, 15.0)  # rad/s, corkscrew spin (about x_T)
-    w_y: Interval = (-90.0, -20.0)  # rad/s, topspin (about y_T; < 0 is topspin here)
-    w_z: Interval = (-40.0, 40.0)  # rad/s, side spin (about z_T)
+    x: Interval = span(2.90, 3.30)  # m, contact point behind the opponent's end line (2.74)
+    y: Interval = span(-0.30, 0.30)  # m, where the opponent stands across the table
+    z: Interval = span(0.15, 0.40)  # m, above the table surface
+    v_x: Interval = span(-7.0, -4.5)  # m/s, towards the robot
+    v_z: Interval = span(1.0, 2.8)  # m/s, rising over the net (topspin brings it down)
+    placement: Interval = span(-0.15, 0.15)  # m, offset of the aim around the placement centre
+    w_x: Interval = span(-15.0, 15.0)  # rad/s, corkscrew spin (about x_T)
+    w_y: Interval = span(-90.0, -20.0)  # rad/s, topspin (about y_T; < 0 is topspin here)
+    w_z: Interval = span(-40.0, 40.0)  # rad/s, side spin (about z_T)
     aim_x: float = 0.6  # m, x_T at which the straight aiming line reaches the placement
 
     def __post_init__(self) -> None:
         for f in fields(self):
             if f.name != "aim_x":
-                check_interval(f"DriveLaunch.{f.name}", getattr(self, f.name))
+                value = check_interval(f"DriveLaunch.{f.name}", getattr(self, f.name))
+                setattr(self, f.name, value)
 
     def draw(self, rng: np.random.Generator, centre_y: np.ndarray) -> np.ndarray:
         """Launch states (n, 9) aimed at placements around ``centre_y`` (n,) (m, y_T)."""
@@ -66,23 +75,33 @@ class DriveLaunch:
         return np.stack([x, y, z, v_x, v_y, v_z, *w], axis=1)
 
 
-@dataclass(frozen=True)
+@dataclass
 class PlayConfig:
-    """A rally pattern: serve, then drives placed by a cycle of centres; goals by a cycle."""
+    """A rally pattern's balls: serve, then drives placed by a cycle of centres; goals by a
+    cycle (the world's physics is not part of it)."""
 
     serve: ServeLaunch = field(default_factory=ServeLaunch)  # the opening serve
     drive: DriveLaunch = field(default_factory=DriveLaunch)  # the drives after it
     serve_every: int = 3  # episode i is a serve when i % serve_every == 0 (0: never)
-    placement_centres: tuple[float, ...] = (0.0,)  # m, y_T of the drives' aim, cycled by episode
-    goals: tuple[tuple[float, float], ...] = ((2.4, 0.0),)  # m, (x_T, y_T) cycled by episode
-    physics: PhysicsConfig = field(default_factory=PhysicsConfig)  # flight and bounce model
+    # m, y_T of the drives' aim, cycled by episode
+    placement_centres: list[float] = field(default_factory=lambda: [0.0])
+    # m, (x_T, y_T) landing points cycled by episode
+    goals: list[list[float]] = field(default_factory=lambda: [[2.4, 0.0]])
     window: HitWindow = field(default_factory=HitWindow)  # hittable region on the hitting plane
 
     def __post_init__(self) -> None:
         if self.serve_every < 0:
             raise ValueError(f"PlayConfig.serve_every must be >= 0, got {self.serve_every}")
-        if not self.placement_centres or not self.goals:
-            raise ValueError("PlayConfig needs at least one placement centre and one goal")
+        if len(self.placement_centres) == 0 or len(self.goals) == 0:
+            raise ValueError("PlayConfig needs at least one of placement_centres and of goals")
+        self.placement_centres = check_point(
+            "PlayConfig.placement_centres", self.placement_centres, len(self.placement_centres)
+        )
+        self.goals = [check_point(f"PlayConfig.goals[{i}]", g, 2) for i, g in enumerate(self.goals)]
+
+    def goal_at(self, episode: np.ndarray) -> np.ndarray:
+        """The goals (M, 2) of the episode indices (M,): ``goals`` cycled."""
+        return cycled_goals(self.goals, episode)
 
 
 def i_play_config() -> PlayConfig:
@@ -92,22 +111,24 @@ def i_play_config() -> PlayConfig:
 
 def v_play_config() -> PlayConfig:
     """Serve + V-play: drives alternate left / right (+0.35 / -0.35 m), goal [2.4, 0]."""
-    return PlayConfig(placement_centres=(0.35, -0.35))
+    return PlayConfig(placement_centres=[0.35, -0.35])
 
 
 def x_play_config() -> PlayConfig:
     """Serve + X-play: drives alternate left / right, goals alternate right / left (crossed)."""
-    return PlayConfig(placement_centres=(0.35, -0.35), goals=((2.2, -0.3), (2.2, 0.3)))
+    return PlayConfig(placement_centres=[0.35, -0.35], goals=[[2.2, -0.3], [2.2, 0.3]])
 
 
 class ServeAndPlay(LaunchScenario):
     """Rallies: a backhand serve every ``serve_every`` episodes, drives in between."""
 
-    def __init__(self, config: PlayConfig | None = None, name: str = "serve_i_play") -> None:
-        self.config = config or PlayConfig()
-        self.name = name
-        self.physics = self.config.physics
-        self.window = self.config.window
+    def __init__(
+        self,
+        config: PlayConfig | None = None,
+        name: str = "serve_i_play",
+        physics: PhysicsConfig | None = None,
+    ) -> None:
+        super().__init__(config or PlayConfig(), name, physics)
 
     def is_serve(self, episode: np.ndarray) -> np.ndarray:
         """True for the episodes (indices) that open a rally with a serve."""
@@ -129,7 +150,3 @@ class ServeAndPlay(LaunchScenario):
         states[serve] = self.config.serve.draw(rng, int(serve.sum()))
         states[~serve] = self.config.drive.draw(rng, self.placement_centre(episode[~serve]))
         return states, serve.astype(np.int64)
-
-    def goal(self, episode: np.ndarray) -> np.ndarray:
-        goals = np.asarray(self.config.goals, dtype=float)
-        return goals[np.asarray(episode, dtype=np.int64) % goals.shape[0]]

@@ -36,7 +36,8 @@ import numpy as np
 
 from ttdrake.physics.config import PhysicsConfig
 from ttdrake.physics.table import position_G_to_T, vector_G_to_T
-from ttdrake.scenarios.base import IncomingBalls
+from ttdrake.scenarios.base import IncomingBalls, OneGoal
+from ttdrake.scenarios.launch import check_point
 from ttdrake.scenarios.legality import HitWindow, fly_to_hitting_plane
 
 DATA_ENV = "TTDRAKE_DATA_DIR"  # directory holding gdm/rallies.json
@@ -56,9 +57,10 @@ def load_rallies_G(path: Path | str) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(
-            f"recorded rallies not found at {path}. Set RecordedConfig.path (make_scenario("
-            f"'recorded_rallies', path=...)) or the environment variable {DATA_ENV} to the "
-            "directory that holds gdm/rallies.json (e.g. the project's ../shared/data)."
+            f"recorded rallies not found at {path}. Set RecordedConfig.path (in a scenario file "
+            "world.balls.recorded.path, or make_scenario('recorded_rallies', path=...)) or the "
+            f"environment variable {DATA_ENV} to the directory that holds gdm/rallies.json "
+            "(e.g. the project's ../shared/data)."
         )
     with path.open() as f:
         records = json.load(f)
@@ -76,26 +78,31 @@ def records_to_T(states_G: np.ndarray) -> np.ndarray:
     )
 
 
-@dataclass(frozen=True)
-class RecordedConfig:
-    """Incoming balls from recorded rallies."""
+@dataclass
+class RecordedConfig(OneGoal):
+    """Incoming balls from recorded rallies (the world's physics is not part of it)."""
 
     path: str | None = None  # rallies.json; None: default_rallies_path()
     allow_serves: bool = True  # also keep recorded serves (one bounce on the server's half)
-    goal: tuple[float, float] = (2.4, 0.0)  # m, desired landing point (x_T, y_T)
-    physics: PhysicsConfig = field(default_factory=PhysicsConfig)  # flight and bounce model
+    goal: list[float] = field(default_factory=lambda: [2.4, 0.0])  # m, landing point (x_T, y_T)
     window: HitWindow = field(default_factory=HitWindow)  # hittable region on the hitting plane
+
+    def __post_init__(self) -> None:
+        self.goal = check_point("RecordedConfig.goal", self.goal, 2)
 
 
 class RecordedRallies:
     """Incoming balls sampled from the legal part of the recorded rallies (see module)."""
 
     def __init__(
-        self, config: RecordedConfig | None = None, name: str = "recorded_rallies"
+        self,
+        config: RecordedConfig | None = None,
+        name: str = "recorded_rallies",
+        physics: PhysicsConfig | None = None,
     ) -> None:
         self.config = config or RecordedConfig()
         self.name = name
-        self.physics = self.config.physics
+        self.physics = physics if physics is not None else PhysicsConfig()
         self.window = self.config.window
         path = Path(self.config.path) if self.config.path else default_rallies_path()
         records_T = records_to_T(load_rallies_G(path))
@@ -139,7 +146,7 @@ class RecordedRallies:
         return IncomingBalls(
             hit_state=self.pool_hit_state[idx].copy(),
             hit_time=self.pool_hit_time[idx].copy(),
-            goal=np.tile(np.asarray(self.config.goal, dtype=float), (n, 1)),
+            goal=self.config.goal_at(np.arange(start_index, start_index + n)),
             launch=np.full((n, 9), np.nan),
             start=self.pool_record[idx].copy(),
         )

@@ -25,56 +25,65 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 
 from ttdrake.physics.config import PhysicsConfig
-from ttdrake.scenarios.launch import Interval, LaunchScenario, check_interval, uniform
+from ttdrake.scenarios.base import OneGoal
+from ttdrake.scenarios.launch import (
+    Interval,
+    LaunchScenario,
+    check_interval,
+    check_point,
+    span,
+    uniform,
+)
 from ttdrake.scenarios.legality import HitWindow
 
 
-@dataclass(frozen=True)
+@dataclass
 class ServeLaunch:
     """Uniform launch intervals of a backhand serve (frame T)."""
 
-    x: Interval = (2.78, 2.95)  # m, contact point behind the opponent's end line (2.74)
-    y: Interval = (-0.30, 0.00)  # m, middle to the server's backhand side (-y_T)
-    z: Interval = (0.08, 0.28)  # m, above the table surface
-    v_x: Interval = (-6.0, -4.5)  # m/s, towards the robot
-    v_y: Interval = (-0.5, 0.5)  # m/s, across the table
-    v_z: Interval = (-2.0, -0.8)  # m/s, down onto the server's half
-    w_x: Interval = (-10.0, 10.0)  # rad/s, corkscrew spin (about x_T)
-    w_y: Interval = (-30.0, 30.0)  # rad/s, back (+) / top (-) spin (about y_T)
-    w_z: Interval = (-40.0, 40.0)  # rad/s, side spin (about z_T)
+    x: Interval = span(2.78, 2.95)  # m, contact point behind the opponent's end line (2.74)
+    y: Interval = span(-0.30, 0.00)  # m, middle to the server's backhand side (-y_T)
+    z: Interval = span(0.08, 0.28)  # m, above the table surface
+    v_x: Interval = span(-6.0, -4.5)  # m/s, towards the robot
+    v_y: Interval = span(-0.5, 0.5)  # m/s, across the table
+    v_z: Interval = span(-2.0, -0.8)  # m/s, down onto the server's half
+    w_x: Interval = span(-10.0, 10.0)  # rad/s, corkscrew spin (about x_T)
+    w_y: Interval = span(-30.0, 30.0)  # rad/s, back (+) / top (-) spin (about y_T)
+    w_z: Interval = span(-40.0, 40.0)  # rad/s, side spin (about z_T)
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            check_interval(f"ServeLaunch.{f.name}", getattr(self, f.name))
+            setattr(self, f.name, check_interval(f"ServeLaunch.{f.name}", getattr(self, f.name)))
 
     def draw(self, rng: np.random.Generator, n: int) -> np.ndarray:
         """n launch states (n, 9): p_TB, v_TB, w_B."""
         return np.stack([uniform(rng, getattr(self, f.name), n) for f in fields(self)], axis=1)
 
 
-@dataclass(frozen=True)
-class ServeConfig:
-    """The backhand-serve scenario."""
+@dataclass
+class ServeConfig(OneGoal):
+    """The backhand-serve scenario's balls (the world's physics is not part of it)."""
 
     launch: ServeLaunch = field(default_factory=ServeLaunch)  # launch distribution
-    goal: tuple[float, float] = (2.0, 0.0)  # m, desired landing point (x_T, y_T)
-    physics: PhysicsConfig = field(default_factory=PhysicsConfig)  # flight and bounce model
+    goal: list[float] = field(default_factory=lambda: [2.0, 0.0])  # m, landing point (x_T, y_T)
     window: HitWindow = field(default_factory=HitWindow)  # hittable region on the hitting plane
+
+    def __post_init__(self) -> None:
+        self.goal = check_point("ServeConfig.goal", self.goal, 2)
 
 
 class BackhandServe(LaunchScenario):
     """Incoming balls from the opponent's backhand serve (two bounces: server's half, robot's)."""
 
-    def __init__(self, config: ServeConfig | None = None, name: str = "serve") -> None:
-        self.config = config or ServeConfig()
-        self.name = name
-        self.physics = self.config.physics
-        self.window = self.config.window
+    def __init__(
+        self,
+        config: ServeConfig | None = None,
+        name: str = "serve",
+        physics: PhysicsConfig | None = None,
+    ) -> None:
+        super().__init__(config or ServeConfig(), name, physics)
 
     def draw_launch(
         self, rng: np.random.Generator, episode: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
         return self.config.launch.draw(rng, episode.size), np.ones(episode.size, np.int64)
-
-    def goal(self, episode: np.ndarray) -> np.ndarray:
-        return np.tile(np.asarray(self.config.goal, dtype=float), (episode.size, 1))

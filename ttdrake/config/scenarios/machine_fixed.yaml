@@ -6,6 +6,27 @@ world:
   scenario: machine_fixed  # incoming balls: a name of ttdrake.scenarios.SCENARIO_NAMES
   bounce: paper  # the world's bounce model: paper (elastic, no friction) or realistic
   noise: none  # one-step world's noise profile (ttdrake learn): none or robot
+  balls:  # the incoming balls (ttdrake.scenarios.machine.MachineConfig); T frame
+    machine:
+      head: [3.05, 0.0, 0.3]  # m, launch point (x_T, y_T, z_T)
+      speed: 6.5  # m/s, nominal launch speed
+      elevation: 14.0  # deg, nominal launch direction above the horizontal
+      spin: [0.0, -40.0, 0.0]  # rad/s, nominal w_B (w_y < 0: topspin)
+      aim_x: 0.6  # m, x_T at which the aiming line reaches aim_y
+      aim_y: 0.0  # m, y_T aimed at (the fixed spot, or the sweep's centre)
+      sweep: 0.0  # m, half-width of the aim's sweep across y_T (0: fixed spot)
+      sweep_period: 20  # episodes for one full sweep left -> right -> left
+      speed_std: 0.41  # m/s, launch speed error
+      elevation_std: 0.5  # deg, elevation error
+      azimuth_std: 0.92  # deg, azimuth error
+      spin_std: 5.0  # rad/s, error on each spin component
+      head_std: 0.002  # m, launch point error on each axis
+      goal: [2.4, 0.0]  # m, landing point (x_T, y_T)
+      window:  # hittable region on the hitting plane
+        z_min: 0.05  # m, lowest ball-centre height above the table surface
+        z_max: 0.6  # m, highest ball-centre height above the table surface
+        y_max: 0.6  # m, largest |y_T| of the ball centre
+        plane_x: -0.2  # m, the hitting plane x_T
 cameras:
   calibration: null  # a calibration file (ttdrake calibrate); null: the default rig below
   width: 640  # px

@@ -7,6 +7,16 @@ world:
   scenario: recorded_rallies  # incoming balls: a name of ttdrake.scenarios.SCENARIO_NAMES
   bounce: paper  # the world's bounce model: paper (elastic, no friction) or realistic
   noise: none  # one-step world's noise profile (ttdrake learn): none or robot
+  balls:  # the incoming balls (ttdrake.scenarios.recorded.RecordedConfig); T frame
+    recorded:
+      path: null  # rallies.json; null: $TTDRAKE_DATA_DIR/gdm/rallies.json, else ../shared/data/gdm/rallies.json
+      allow_serves: true  # also keep recorded serves (one bounce on the server's half)
+      goal: [2.4, 0.0]  # m, landing point (x_T, y_T)
+      window:  # hittable region on the hitting plane
+        z_min: 0.05  # m, lowest ball-centre height above the table surface
+        z_max: 0.6  # m, highest ball-centre height above the table surface
+        y_max: 0.6  # m, largest |y_T| of the ball centre
+        plane_x: -0.2  # m, the hitting plane x_T
 cameras:
   calibration: null  # a calibration file (ttdrake calibrate); null: the default rig below
   width: 640  # px

@@ -6,6 +6,37 @@ world:
   scenario: serve_i_play  # incoming balls: a name of ttdrake.scenarios.SCENARIO_NAMES
   bounce: paper  # the world's bounce model: paper (elastic, no friction) or realistic
   noise: none  # one-step world's noise profile (ttdrake learn): none or robot
+  balls:  # the incoming balls (ttdrake.scenarios.play.PlayConfig); T frame
+    play:
+      serve:  # the opening serve
+        x: [2.78, 2.95]  # m, contact point behind the opponent's end line (2.74)
+        y: [-0.3, 0.0]  # m, middle to the server's backhand side (-y_T)
+        z: [0.08, 0.28]  # m, above the table surface
+        v_x: [-6.0, -4.5]  # m/s, towards the robot
+        v_y: [-0.5, 0.5]  # m/s, across the table
+        v_z: [-2.0, -0.8]  # m/s, down onto the server's half
+        w_x: [-10.0, 10.0]  # rad/s, corkscrew spin (about x_T)
+        w_y: [-30.0, 30.0]  # rad/s, back (+) / top (-) spin (about y_T)
+        w_z: [-40.0, 40.0]  # rad/s, side spin (about z_T)
+      drive:  # the drives after it
+        x: [2.9, 3.3]  # m, contact point behind the opponent's end line (2.74)
+        y: [-0.3, 0.3]  # m, where the opponent stands across the table
+        z: [0.15, 0.4]  # m, above the table surface
+        v_x: [-7.0, -4.5]  # m/s, towards the robot
+        v_z: [1.0, 2.8]  # m/s, rising over the net (topspin brings it down)
+        placement: [-0.15, 0.15]  # m, offset of the aim around the placement centre
+        w_x: [-15.0, 15.0]  # rad/s, corkscrew spin (about x_T)
+        w_y: [-90.0, -20.0]  # rad/s, topspin (about y_T; < 0 is topspin here)
+        w_z: [-40.0, 40.0]  # rad/s, side spin (about z_T)
+        aim_x: 0.6  # m, x_T at which the straight aiming line reaches the placement
+      serve_every: 3  # episode i is a serve when i % serve_every == 0 (0: never)
+      placement_centres: [0.0]  # m, y_T of the drives' aim, cycled by episode
+      goals: [[2.4, 0.0]]  # m, (x_T, y_T) landing points cycled by episode
+      window:  # hittable region on the hitting plane
+        z_min: 0.05  # m, lowest ball-centre height above the table surface
+        z_max: 0.6  # m, highest ball-centre height above the table surface
+        y_max: 0.6  # m, largest |y_T| of the ball centre
+        plane_x: -0.2  # m, the hitting plane x_T
 cameras:
   calibration: null  # a calibration file (ttdrake calibrate); null: the default rig below
   width: 640  # px
