@@ -1,4 +1,5 @@
-"""KR6 model, IK, stroke trajectories and the StrokePlanner system (fast, seeded)."""
+"""KR6 model, IK and stroke trajectories (fast, seeded); the StrokePlanner system is tested in
+tests/systems/test_stroke_planner_system.py."""
 
 from __future__ import annotations
 
@@ -184,32 +185,6 @@ def test_replan_from_mid_stroke_state(planner, model):
     np.testing.assert_allclose(s2.qd, s.qd, atol=1e-9)
     X = model.X_TR(second.trajectory.sample(1.01).q)
     np.testing.assert_allclose(X.translation(), second.target.X_TR.translation(), atol=1e-4)
-
-
-def test_stroke_planner_system_commands_the_hit(planner, model):
-    from pydrake.systems.analysis import Simulator
-    from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import ConstantVectorSource
-
-    from ttdrake.systems.stroke_planner import StrokePlannerSystem
-
-    builder = DiagramBuilder()
-    system = builder.AddSystem(StrokePlannerSystem(planner))
-    stroke = builder.AddSystem(ConstantVectorSource(REQUEST.as_vector()))
-    measured = builder.AddSystem(ConstantVectorSource(Q_READY))
-    builder.Connect(stroke.get_output_port(), system.GetInputPort("stroke"))
-    builder.Connect(measured.get_output_port(), system.GetInputPort("arm.position_measured"))
-    diagram = builder.Build()
-    simulator = Simulator(diagram)
-    simulator.AdvanceTo(REQUEST.t_hit)
-    ctx = system.GetMyContextFromRoot(simulator.get_context())
-    memory = system.memory(ctx)
-    assert memory.plans == 1 and memory.rejections == 0
-    q_cmd = system.GetOutputPort("arm.position_commanded").Eval(ctx)
-    target = planner.plan(REQUEST, JointState(Q_READY), 0.0).target
-    np.testing.assert_allclose(
-        model.X_TR(q_cmd).translation(), target.X_TR.translation(), atol=1e-4
-    )
 
 
 def test_model_loads_in_meshcat(model):

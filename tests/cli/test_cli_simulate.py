@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent / "systems"))
+sys.path.insert(0, str(Path(__file__).parents[1] / "systems"))
 from meshcat_html import animation, object_paths  # noqa: E402  (a test helper, not a package)
 
 from ttdrake.cli import main  # noqa: E402
