@@ -107,13 +107,18 @@ class SimulatedArm(LeafSystem):
 
     def __init__(
         self,
-        q_start: np.ndarray = Q_READY,
+        q_start: np.ndarray | None = None,
         cycle_s: float = 0.004,
-        latency: LatencyConfig = SIM_LATENCY,
+        latency: LatencyConfig | None = None,
         guard: GuardConfig | None = None,
-        limits: JointLimits = KR6_LIMITS,
+        limits: JointLimits | None = None,
     ) -> None:
+        """``q_start`` None: the ready pose; ``latency`` None: ``SIM_LATENCY``; ``limits``
+        None: the KR6's controller-side limits."""
         super().__init__()
+        q_start = Q_READY if q_start is None else q_start
+        latency = SIM_LATENCY if latency is None else latency
+        limits = KR6_LIMITS if limits is None else limits
         guard = guard or GuardConfig(cycle_s=cycle_s)
         if abs(guard.cycle_s - cycle_s) > 1e-12:
             raise ValueError(f"GuardConfig.cycle_s {guard.cycle_s} must equal cycle_s {cycle_s}")

@@ -123,7 +123,7 @@ class StrokePlannerSystem(LeafSystem):
         self,
         planner: StrokePlanner | None = None,
         config: PlannerConfig | None = None,
-        q_initial: np.ndarray = Q_READY,
+        q_initial: np.ndarray | None = None,
         command_latency_s: float = 0.0,
         decision_delay_s: float = 0.0,
         fallback: bool = False,
@@ -144,6 +144,7 @@ class StrokePlannerSystem(LeafSystem):
         self._meter = meter
         self._stroke = self.DeclareVectorInputPort("stroke", STROKE_VECTOR_SIZE)
         self._q_measured = self.DeclareVectorInputPort("arm.position_measured", NUM_JOINTS)
+        q_initial = Q_READY if q_initial is None else q_initial
         self._q_cmd = self.DeclareDiscreteState(BasicVector(np.asarray(q_initial, float)))
         self._memory = self.DeclareAbstractState(AbstractValue.Make(PlannerMemory()))
         self.DeclareStateOutputPort("arm.position_commanded", self._q_cmd)

@@ -39,15 +39,16 @@ class RacketIk:
     def __init__(
         self,
         model: RobotModel,
-        q_nominal: np.ndarray = Q_READY,
+        q_nominal: np.ndarray | None = None,
         position_tolerance: float = 1e-5,
         orientation_tolerance: float = 1e-5,
         joint_margin: float = np.deg2rad(2.0),
     ) -> None:
         """``joint_margin`` (rad) keeps the hit configuration away from the position limits so
-        that the follow-through has room to decelerate."""
+        that the follow-through has room to decelerate. ``q_nominal`` (None: the ready pose)
+        seeds the solver where nothing better is known."""
         self.model = model
-        self.q_nominal = np.asarray(q_nominal, dtype=float)
+        self.q_nominal = np.asarray(Q_READY if q_nominal is None else q_nominal, dtype=float)
         self.position_tolerance = position_tolerance
         self.orientation_tolerance = orientation_tolerance
         self.q_lower = Q_MIN + joint_margin

@@ -91,25 +91,25 @@ class KtoBackend:
         self,
         num_control_points: int = 16,
         free_control_points: int = 8,
-        q_min: np.ndarray = Q_MIN,
-        q_max: np.ndarray = Q_MAX,
-        qd_max: np.ndarray = QD_MAX,
-        qdd_max: np.ndarray = QDD_MAX,
+        q_min: np.ndarray | None = None,
+        q_max: np.ndarray | None = None,
+        qd_max: np.ndarray | None = None,
+        qdd_max: np.ndarray | None = None,
         limit_scale: float = 0.98,
     ) -> None:
         """``num_control_points`` for a fixed-duration segment (the stroke to the hit),
         ``free_control_points`` for a free-duration one (follow-through, return; fewer, since
         SNOPT's time grows with them); each >= 6 (three are fixed at each end).
         ``limit_scale`` plans slightly inside the velocity and acceleration limits (the 4 ms
-        command steps)."""
+        command steps). Limits left None are the KR6's (``kinematics.kr6``)."""
         if min(num_control_points, free_control_points) < 6:
             raise ValueError("a KTO segment needs at least 6 control points")
         self.num_control_points = int(num_control_points)
         self.free_control_points = int(free_control_points)
-        self.q_min = np.asarray(q_min, float)
-        self.q_max = np.asarray(q_max, float)
-        self.qd_max = np.asarray(qd_max, float) * limit_scale
-        self.qdd_max = np.asarray(qdd_max, float) * limit_scale
+        self.q_min = np.asarray(Q_MIN if q_min is None else q_min, float)
+        self.q_max = np.asarray(Q_MAX if q_max is None else q_max, float)
+        self.qd_max = np.asarray(QD_MAX if qd_max is None else qd_max, float) * limit_scale
+        self.qdd_max = np.asarray(QDD_MAX if qdd_max is None else qdd_max, float) * limit_scale
         self._bases = {
             n: _BasisData.of(n) for n in {self.num_control_points, self.free_control_points}
         }

@@ -117,6 +117,7 @@ QDDD_MAX = 50.0 * QDD_MAX  # rad/s^3
 BASE_X = -0.78  # m, x_T of the A1 axis
 BASE_Z = -0.63  # m, z_T of the base plate (the floor is at -TABLE_HEIGHT = -0.76 m)
 X_TB = RigidTransform(RotationMatrix(), np.array([BASE_X, 0.0, BASE_Z]))
+_CELL_X_TB = X_TB  # the cell's base pose, for the functions whose X_TB argument shadows it
 PEDESTAL_SIZE = (0.40, 0.40)  # m, footprint of the pedestal box under the base (x_B, y_B)
 
 # Ready pose (choose, see the module docstring) and the racket frame on the flange, X_6R (the
@@ -217,12 +218,14 @@ class RobotInstances:
 
 
 def add_robot_model(
-    plant: MultibodyPlant, X_TB: RigidTransform = X_TB, with_table: bool = True
+    plant: MultibodyPlant, X_TB: RigidTransform | None = None, with_table: bool = True
 ) -> RobotInstances:
-    """Add the KR6 welded at X_TB (table frame = world), its pedestal, the racket on the flange
+    """Add the KR6 welded at X_TB (None: the cell's base pose, ``kinematics.robot.X_TB``; table
+    frame = world), its pedestal, the racket on the flange
     and, with ``with_table``, the table, net and floor (models/table.sdf) to an unfinalised
     ``plant``. The one description of the robot cell: the planner's model, the simulated plant
     and the stroke recordings all build theirs with it."""
+    X_TB = _CELL_X_TB if X_TB is None else X_TB
     parser = Parser(plant)
     (robot,) = parser.AddModels(str(model_path("kr6r900sixx.urdf")))
     (racket,) = parser.AddModels(str(model_path("racket.sdf")))
@@ -237,14 +240,16 @@ def add_robot_model(
 
 
 def build_robot_model(
-    X_TB: RigidTransform = X_TB, with_table: bool = True, meshcat: Meshcat | None = None
+    X_TB: RigidTransform | None = None, with_table: bool = True, meshcat: Meshcat | None = None
 ) -> RobotModel:
-    """Parse the KR6, weld its base at X_TB (table frame = world) and the racket on the flange.
+    """Parse the KR6, weld its base at X_TB (None: the cell's base pose; table frame = world)
+    and the racket on the flange.
 
     ``with_table`` adds the table, the net and the floor (models/table.sdf), welded with the
     table's model frame at the world origin. With ``meshcat``, a MeshcatVisualizer shows the
     plant's illustration geometry there (publish with ``diagram.ForcedPublish``).
     """
+    X_TB = _CELL_X_TB if X_TB is None else X_TB
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
     added = add_robot_model(plant, X_TB, with_table)

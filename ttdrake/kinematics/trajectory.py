@@ -366,15 +366,17 @@ class RuckigBackend:
 
     def __init__(
         self,
-        qd_max: np.ndarray = QD_MAX,
-        qdd_max: np.ndarray = QDD_MAX,
-        qddd_max: np.ndarray = QDDD_MAX,
+        qd_max: np.ndarray | None = None,
+        qdd_max: np.ndarray | None = None,
+        qddd_max: np.ndarray | None = None,
         limit_scale: float = 0.98,
     ) -> None:
-        """``limit_scale`` plans slightly inside the limits, a margin for the 4 ms sampling."""
-        self.qd_max = np.asarray(qd_max, float) * limit_scale
-        self.qdd_max = np.asarray(qdd_max, float) * limit_scale
-        self.qddd_max = np.asarray(qddd_max, float) * limit_scale
+        """``limit_scale`` plans slightly inside the limits, a margin for the 4 ms sampling.
+        Limits left None are the KR6's."""
+        self.qd_max = np.asarray(QD_MAX if qd_max is None else qd_max, float) * limit_scale
+        self.qdd_max = np.asarray(QDD_MAX if qdd_max is None else qdd_max, float) * limit_scale
+        qddd = QDDD_MAX if qddd_max is None else qddd_max
+        self.qddd_max = np.asarray(qddd, float) * limit_scale
 
     def _input(self, start: JointState) -> InputParameter:
         inp = InputParameter(NUM_JOINTS)
