@@ -9,7 +9,7 @@ the same formulas compiled with numba.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -25,11 +25,16 @@ GRAVITY = 9.81  # m/s^2
 @dataclass
 class FlightParams:
     """Constants of the flight ODE (per unit ball mass). A plain dataclass: scenarios load it
-    (``controller.flight``); caches key on its values, not on the object."""
+    (``controller.flight``); caches key on its values, not on the object. The defaults are read
+    from the module constants when an instance is made, so the constants above are the one
+    source every default FlightParams (the engine's, the estimators', the controller's) follows
+    (tests/physics/test_single_source.py)."""
 
-    k_drag: float = DEFAULT_K_DRAG  # 1/m, drag: a = -k_drag |v| v
-    k_magnus: float = DEFAULT_K_MAGNUS  # 1, Magnus: a = k_magnus (w x v) with w in rad/s
-    gravity: float = GRAVITY  # m/s^2, along -z_T
+    # 1/m, drag: a = -k_drag |v| v
+    k_drag: float = field(default_factory=lambda: DEFAULT_K_DRAG)
+    # 1, Magnus: a = k_magnus (w x v) with w in rad/s
+    k_magnus: float = field(default_factory=lambda: DEFAULT_K_MAGNUS)
+    gravity: float = field(default_factory=lambda: GRAVITY)  # m/s^2, along -z_T
 
     def __post_init__(self) -> None:
         for name in ("k_drag", "k_magnus", "gravity"):
