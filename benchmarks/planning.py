@@ -81,7 +81,7 @@ from ttdrake.kinematics.planner import (
     StrokeRequest,
     limit_violations,
 )
-from ttdrake.kinematics.robot import Q_READY, X_TB
+from ttdrake.kinematics.robot import Q_READY, X_TK
 from ttdrake.kinematics.trajectory import JointState
 from ttdrake.physics.racket import ALPHA_RANGE, BETA_RANGE, SPEED_RANGE
 from ttdrake.scenarios import SCENARIO_NAMES
@@ -404,7 +404,7 @@ def run(args: argparse.Namespace) -> dict:
             for world, per in late["wind_up"].items()
         },
         "control_period_s": CONTROL_PERIOD,
-        "base_pose_p_TB_m": X_TB.translation().tolist(),
+        "base_pose_p_TB_m": X_TK.translation().tolist(),
         "q_ready_rad": Q_READY.tolist(),
         "seed": args.seed,
         "cpu_affinity": sorted(os.sched_getaffinity(0)),

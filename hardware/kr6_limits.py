@@ -6,7 +6,7 @@ public driver uses (KUKA does not publish them). Units are SI: radians, rad/s, r
 
 The forward kinematics here lets the RSI driver fence the racket position without depending on
 the planning stack (pydrake): ``ttdrake.kinematics.kr6.joint_chain`` (the one KR6 description,
-pydrake-free: its joint table, limits and racket mount p_6R) from the robot base frame B (the
+pydrake-free: its joint table, limits and racket mount p_6R) from the robot base frame K (the
 mounting flange of the base, z up) to the A6 flange, plus the racket mount. The planning code
 uses the URDF's MultibodyPlant, checked against the same description by a test (the wrist,
 flange and racket points against its ``link_5``, ``link_6`` and ``racket_centre`` frames).
@@ -34,11 +34,11 @@ from ttdrake.kinematics.kr6 import (
 V_MAX = QD_MAX  # rad/s
 A_MAX = QDD_MAX  # rad/s^2
 
-#: Racket centre in the A6 flange frame F (= frame 6 of ``ttdrake.kinematics.kr6``), metres: the
+#: Racket centre in the A6 flange frame 6 (``ttdrake.kinematics.kr6``), metres: the
 #: blade centre of the pitched L-bracket mount, p_6R = Ry(25 deg) (0.03, 0, 0.15) m, about
 #: (0.09, 0, 0.123) m, written once in kinematics/kr6.py. (It was (0.15, 0, 0), on the flange
 #: axis, 137 mm from the real blade centre.)
-DEFAULT_P_FR: tuple[float, float, float] = tuple(float(v) for v in p_6R)
+DEFAULT_P_6R: tuple[float, float, float] = tuple(float(v) for v in p_6R)
 
 
 @dataclass(frozen=True)
@@ -66,9 +66,9 @@ KR6_LIMITS = JointLimits()
 
 
 def flange_pose(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Pose of the A6 flange frame F in the base frame B: (p_BF in metres, R_BF)."""
-    origins, R_BF = joint_chain(q)
-    return origins[-1].copy(), R_BF
+    """Pose of the A6 flange frame 6 in the base frame K: (p_K6 in metres, R_K6)."""
+    origins, R_K6 = joint_chain(q)
+    return origins[-1].copy(), R_K6
 
 
 def kuka_abc(R: np.ndarray) -> np.ndarray:
@@ -82,34 +82,34 @@ def kuka_abc(R: np.ndarray) -> np.ndarray:
     )
 
 
-def forward_kinematics(q: np.ndarray, p_FR: tuple[float, float, float] = DEFAULT_P_FR) -> dict:
-    """Key points of the KR6 in the robot base frame B for joint angles ``q`` (rad).
+def forward_kinematics(q: np.ndarray, p_6R: tuple[float, float, float] = DEFAULT_P_6R) -> dict:
+    """Key points of the KR6 in the robot base frame K for joint angles ``q`` (rad).
 
-    Returns a dict of 3-vectors (metres, expressed in B): ``p_BW`` the wrist centre (A5 axis),
-    ``p_BF`` the A6 flange origin and ``p_BR`` the racket centre (``p_FR`` in the flange frame F).
+    Returns a dict of 3-vectors (metres, expressed in K): ``p_KW`` the wrist centre (A5 axis),
+    ``p_K6`` the A6 flange origin and ``p_KR`` the racket centre (``p_6R`` in the flange frame 6).
     """
-    origins, R_BF = joint_chain(q)
+    origins, R_K6 = joint_chain(q)
     return {
-        "p_BW": origins[4].copy(),
-        "p_BF": origins[5].copy(),
-        "p_BR": origins[5] + R_BF @ np.asarray(p_FR, dtype=float),
+        "p_KW": origins[4].copy(),
+        "p_K6": origins[5].copy(),
+        "p_KR": origins[5] + R_K6 @ np.asarray(p_6R, dtype=float),
     }
 
 
 @dataclass(frozen=True)
 class WorkspaceFence:
-    """Axis-aligned box in the robot base frame B (metres) that the wrist, flange and racket centre
+    """Axis-aligned box in the robot base frame K (metres) that the wrist, flange and racket centre
     must stay inside. The default box only keeps the arm above its mounting plate and inside its
     reach; a real cell should use a tighter box that excludes the table and the cameras.
 
     The default box admits every 4 ms command of the strokes the planner accepts: on 60 seeded
-    draws of each scenario (uniform actions) their points stayed within x_B 0.26 .. 0.79 m,
-    |y_B| <= 0.65 m and z_B 0.45 .. 1.15 m, at least 0.4 m inside every face (a test re-checks
+    draws of each scenario (uniform actions) their points stayed within x_K 0.26 .. 0.79 m,
+    |y_K| <= 0.65 m and z_K 0.45 .. 1.15 m, at least 0.4 m inside every face (a test re-checks
     serve and ball-machine strokes)."""
 
     p_min: tuple[float, float, float] = (-1.2, -1.2, 0.05)
     p_max: tuple[float, float, float] = (1.2, 1.2, 1.6)
-    p_FR: tuple[float, float, float] = DEFAULT_P_FR
+    p_6R: tuple[float, float, float] = DEFAULT_P_6R
 
     def contains(self, q: np.ndarray) -> bool:
         """True when every checked point of the arm at joint angles ``q`` (rad) is in the box."""
@@ -120,11 +120,11 @@ class WorkspaceFence:
         arm at ``q`` (rad) to a face of the box: >= 0 inside, < 0 outside. A joint move of
         ``dq`` moves no point by more than :meth:`reach_m` * sum(|dq|), so every ``q + dq`` with
         ``reach_m() * sum(|dq|) < margin(q)`` is inside too (the RSI guard's shortcut)."""
-        origins, R_BF = joint_chain(q)
-        points = np.vstack([origins[4:6], origins[5] + R_BF @ np.asarray(self.p_FR)])
+        origins, R_K6 = joint_chain(q)
+        points = np.vstack([origins[4:6], origins[5] + R_K6 @ np.asarray(self.p_6R)])
         return float(min(np.min(points - self.p_min), np.min(self.p_max - points)))
 
     def reach_m(self) -> float:
         """An upper bound (m) of the distance from any joint axis to any checked point, in any
         configuration: the chain's lengths from joint 1's origin on, plus the racket mount."""
-        return float(np.sum(np.linalg.norm(JOINT_ORIGINS[1:], axis=1)) + np.linalg.norm(self.p_FR))
+        return float(np.sum(np.linalg.norm(JOINT_ORIGINS[1:], axis=1)) + np.linalg.norm(self.p_6R))

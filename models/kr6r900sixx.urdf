@@ -6,8 +6,8 @@
   sized from the public data sheet. Inertias are of the right order (total arm about 52 kg), not
   identified values.
 
-  Frames: base_link B at the foot of the robot (A1 axis, floor plate); link_i at joint A_i's
-  origin; at q = 0 the arm points along +x_B, every joint frame parallel to B. link_6 is the A6
+  Frames: base_link K (the base) at the foot of the robot (A1 axis, floor plate); link_i at
+  joint A_i's origin; at q = 0 the arm points along +x_K, every joint frame parallel to K. link_6 is the A6
   flange: x_6 is the flange normal, the flange face 0.080 m beyond the wrist centre (the A5 axis).
   The racket (models/racket.sdf) is welded to link_6 by ttdrake.kinematics.robot.
 

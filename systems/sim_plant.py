@@ -85,7 +85,7 @@ from ttdrake.estimation.camera_model import StereoRig, default_stereo_rig
 from ttdrake.estimation.image_effects import ImageEffectsConfig, render_margin
 from ttdrake.hardware.rsi_guard import GuardConfig
 from ttdrake.kinematics.kr6 import Q_READY
-from ttdrake.kinematics.robot import X_TB, add_robot_model
+from ttdrake.kinematics.robot import X_TK, add_robot_model
 from ttdrake.physics.config import PhysicsConfig
 from ttdrake.physics.table import BALL_RADIUS
 from ttdrake.systems.ball_flight import BallFlight
@@ -287,7 +287,7 @@ def build_simulated_plant(
     sg = builder.AddNamedSystem("scene_graph", SceneGraph())
     plant = MultibodyPlant(0.0)
     plant.RegisterAsSourceForSceneGraph(sg)
-    cell = add_robot_model(plant, X_TB, with_table=True)
+    cell = add_robot_model(plant, X_TK, with_table=True)
     plant.Finalize()
     to_pose = builder.AddNamedSystem("arm_geometry", MultibodyPositionToGeometryPose(plant))
     builder.Connect(to_pose.get_output_port(), sg.get_source_pose_port(plant.get_source_id()))

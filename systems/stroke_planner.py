@@ -2,7 +2,7 @@
 
 Ports:
 
-- input ``stroke`` (vector, 10): [p_TBall (m, 3), v_TBall (m/s, 3), alpha (rad), beta (rad),
+- input ``stroke`` (vector, 10): [p_TB (m, 3), v_TB (m/s, 3), alpha (rad), beta (rad),
   racket speed (m/s), t_hit (s, simulator clock)], see ``StrokeRequest.as_vector``. A NaN hit
   time means "no stroke". A new value (the policy's first request, or a refined hit
   prediction) is planned at the next 4 ms tick from the arm's commanded state.

@@ -226,8 +226,8 @@ def test_run_args_build_the_closed_loops_configs():
     )
     assert hw["rsi_config"].port == 49200 and hw["camera_left"] == 0
     assert hw["hardware_plant_config"].camera_period_s == pytest.approx(1 / 150)
-    moved = load_scenario(None, ["robot.base_p_TB=[-0.9, 0, -0.63]"])
-    with pytest.raises(ConfigError, match=r"robot\.base_p_TB: the closed loop places the arm"):
+    moved = load_scenario(None, ["robot.base_p_TK=[-0.9, 0, -0.63]"])
+    with pytest.raises(ConfigError, match=r"robot\.base_p_TK: the closed loop places the arm"):
         scenario_to_run_args(moved)
     with pytest.raises(ConfigError, match=r"world\.noise: 'robot' is a one-step"):
         scenario_to_run_args(load_scenario(None, ["world.noise=robot"]))

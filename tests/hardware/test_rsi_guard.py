@@ -124,29 +124,29 @@ def test_correction_is_relative_to_the_start_pose() -> None:
 
 def test_fence_points_are_the_urdf_frames() -> None:
     """The fence's wrist, flange and racket points (pydrake-free FK) against link_5, link_6 and
-    racket_centre of the robot model, in the base frame B, at random joint angles; the racket
+    racket_centre of the robot model, in the base frame K, at random joint angles; the racket
     point is the pitched mount's blade centre p_6R, and it is a point the fence checks."""
-    from ttdrake.hardware.kr6_limits import DEFAULT_P_FR, forward_kinematics
+    from ttdrake.hardware.kr6_limits import DEFAULT_P_6R, forward_kinematics
     from ttdrake.kinematics.kr6 import Q_READY, p_6R
-    from ttdrake.kinematics.robot import X_TB, build_robot_model
+    from ttdrake.kinematics.robot import X_TK, build_robot_model
 
-    np.testing.assert_array_equal(DEFAULT_P_FR, p_6R)
-    np.testing.assert_array_equal(WorkspaceFence().p_FR, p_6R)
+    np.testing.assert_array_equal(DEFAULT_P_6R, p_6R)
+    np.testing.assert_array_equal(WorkspaceFence().p_6R, p_6R)
     model = build_robot_model()
-    X_BT = X_TB.inverse()
+    X_KT = X_TK.inverse()
     rng = np.random.default_rng(8)
     for q in rng.uniform(KR6_LIMITS.q_min, KR6_LIMITS.q_max, (50, 6)):
         points = forward_kinematics(q)
-        for key, frame in (("p_BW", "link_5"), ("p_BF", "link_6"), ("p_BR", "racket_centre")):
-            p_B = X_BT.multiply(model.X_TF(q, frame)).translation()
-            np.testing.assert_allclose(points[key], p_B, rtol=0, atol=1e-9)
+        for key, frame in (("p_KW", "link_5"), ("p_K6", "link_6"), ("p_KR", "racket_centre")):
+            p_K = X_KT.multiply(model.X_TF(q, frame)).translation()
+            np.testing.assert_allclose(points[key], p_K, rtol=0, atol=1e-9)
     # At the ready pose the racket stands above the flange: a box whose top lies between them
     # refuses the pose because of the racket point alone.
     z = {k: p[2] for k, p in forward_kinematics(Q_READY).items()}
-    assert z["p_BR"] > z["p_BF"] + 0.05 and z["p_BR"] > z["p_BW"]
-    top = 0.5 * (z["p_BR"] + max(z["p_BF"], z["p_BW"]))
+    assert z["p_KR"] > z["p_K6"] + 0.05 and z["p_KR"] > z["p_KW"]
+    top = 0.5 * (z["p_KR"] + max(z["p_K6"], z["p_KW"]))
     assert not WorkspaceFence(p_max=(1.2, 1.2, top)).contains(Q_READY)
-    assert WorkspaceFence(p_max=(1.2, 1.2, z["p_BR"] + 1e-3)).contains(Q_READY)
+    assert WorkspaceFence(p_max=(1.2, 1.2, z["p_KR"] + 1e-3)).contains(Q_READY)
 
 
 def test_default_fence_admits_every_command_of_planned_strokes() -> None:

@@ -22,7 +22,7 @@ from ttdrake.kinematics.robot import (
     QD_MAX,
     QDD_MAX,
     R_6R,
-    X_TB,
+    X_TK,
     build_robot_model,
     p_6R,
 )
@@ -44,8 +44,8 @@ def planner(model):
     return StrokePlanner(model)
 
 
-def _p_B(model, q, frame):
-    return X_TB.inverse().multiply(model.X_TF(q, frame)).translation()
+def _p_K(model, q, frame):
+    return X_TK.inverse().multiply(model.X_TF(q, frame)).translation()
 
 
 def test_model_loads_with_six_joints_and_ready_pose_is_free(model):
@@ -57,36 +57,36 @@ def test_model_loads_with_six_joints_and_ready_pose_is_free(model):
 def test_fk_matches_hand_computed_poses(model):
     # q = 0: arm stretched along x_B; wrist centre (link_5) at (0.025+0.455+0.420, 0, 0.4+0.035).
     q0 = np.zeros(6)
-    np.testing.assert_allclose(_p_B(model, q0, "link_5"), [0.9, 0.0, 0.435], atol=1e-12)
-    np.testing.assert_allclose(_p_B(model, q0, "link_6"), [0.98, 0.0, 0.435], atol=1e-12)
+    np.testing.assert_allclose(_p_K(model, q0, "link_5"), [0.9, 0.0, 0.435], atol=1e-12)
+    np.testing.assert_allclose(_p_K(model, q0, "link_6"), [0.98, 0.0, 0.435], atol=1e-12)
     # A1 = +90 deg turns about -z: the arm points along -y_B.
     q1 = np.array([np.pi / 2, 0, 0, 0, 0, 0])
-    np.testing.assert_allclose(_p_B(model, q1, "link_5"), [0.0, -0.9, 0.435], atol=1e-12)
+    np.testing.assert_allclose(_p_K(model, q1, "link_5"), [0.0, -0.9, 0.435], atol=1e-12)
     # A2 = -90 deg lifts the upper arm vertical; the forearm then points up too (A3 = 0):
     # elbow at z 0.4 + 0.455, wrist 0.420 higher and 0.035 behind.
     q2 = np.array([0, -np.pi / 2, 0, 0, 0, 0])
-    np.testing.assert_allclose(_p_B(model, q2, "link_3"), [0.025, 0, 0.855], atol=1e-12)
-    np.testing.assert_allclose(_p_B(model, q2, "link_5"), [-0.01, 0, 1.275], atol=1e-12)
+    np.testing.assert_allclose(_p_K(model, q2, "link_3"), [0.025, 0, 0.855], atol=1e-12)
+    np.testing.assert_allclose(_p_K(model, q2, "link_5"), [-0.01, 0, 1.275], atol=1e-12)
     # Racket frame at q = 0: the bracket pitched by 25 deg about y_6, R_6R = Ry(25 deg),
     # p_6R = Ry(25 deg) (0.03, 0, 0.15) = (0.03 c + 0.15 s, 0, 0.15 c - 0.03 s).
-    X_BR = X_TB.inverse().multiply(model.X_TR(q0))
+    X_KR = X_TK.inverse().multiply(model.X_TR(q0))
     c, s = np.cos(np.deg2rad(25.0)), np.sin(np.deg2rad(25.0))
     np.testing.assert_allclose(
-        X_BR.translation(),
+        X_KR.translation(),
         [0.98 + 0.03 * c + 0.15 * s, 0.0, 0.435 + 0.15 * c - 0.03 * s],
         atol=1e-12,
     )
     np.testing.assert_allclose(
-        X_BR.rotation().matrix(), [[c, 0, s], [0, 1, 0], [-s, 0, c]], atol=1e-12
+        X_KR.rotation().matrix(), [[c, 0, s], [0, 1, 0], [-s, 0, c]], atol=1e-12
     )
-    np.testing.assert_allclose(X_BR.rotation().matrix(), R_6R, atol=1e-12)
-    np.testing.assert_allclose(X_BR.translation() - [0.98, 0.0, 0.435], p_6R, atol=1e-12)
+    np.testing.assert_allclose(X_KR.rotation().matrix(), R_6R, atol=1e-12)
+    np.testing.assert_allclose(X_KR.translation() - [0.98, 0.0, 0.435], p_6R, atol=1e-12)
 
 
 def test_wrist_centre_reach_is_0_9015(model):
     reach = 0.0
     for q3 in np.linspace(-0.3, 0.3, 601):
-        p = _p_B(model, np.array([0.0, 0.0, q3, 0.0, 0.0, 0.0]), "link_5")
+        p = _p_K(model, np.array([0.0, 0.0, q3, 0.0, 0.0, 0.0]), "link_5")
         reach = max(reach, np.hypot(p[0], p[1]))
     assert reach == pytest.approx(0.9015, abs=1e-4)
     assert aik.WRIST_REACH == pytest.approx(0.9015, abs=1e-4)
@@ -96,10 +96,10 @@ def test_closed_form_fk_matches_drake(model):
     rng = np.random.default_rng(3)
     for _ in range(20):
         q = rng.uniform(Q_MIN, Q_MAX)
-        R_B6, p_B6 = aik.flange_pose(q)
-        X_B6 = X_TB.inverse().multiply(model.X_TF(q, "link_6"))
-        np.testing.assert_allclose(p_B6, X_B6.translation(), atol=1e-12)
-        np.testing.assert_allclose(R_B6, X_B6.rotation().matrix(), atol=1e-12)
+        R_K6, p_K6 = aik.flange_pose(q)
+        X_K6 = X_TK.inverse().multiply(model.X_TF(q, "link_6"))
+        np.testing.assert_allclose(p_K6, X_K6.translation(), atol=1e-12)
+        np.testing.assert_allclose(R_K6, X_K6.rotation().matrix(), atol=1e-12)
 
 
 def test_ik_round_trip(model):
@@ -146,20 +146,20 @@ def test_limits_respected_on_dense_samples(planner):
 
 def test_infeasible_strokes_are_rejected_with_a_reason(planner):
     start = JointState(Q_READY)
-    far = StrokeRequest(np.array([-0.2, 1.6, 0.3]), REQUEST.v_TBall, REQUEST.action, 1.0)
+    far = StrokeRequest(np.array([-0.2, 1.6, 0.3]), REQUEST.v_TB, REQUEST.action, 1.0)
     plan = planner.plan(far, start, 0.0)
     assert not plan.feasible and plan.trajectory is None and "unreachable" in plan.reason
-    soon = StrokeRequest(REQUEST.p_TBall, REQUEST.v_TBall, REQUEST.action, 0.1)
+    soon = StrokeRequest(REQUEST.p_TB, REQUEST.v_TB, REQUEST.action, 0.1)
     plan = planner.plan(soon, start, 0.0)
     assert not plan.feasible and "too late" in plan.reason
-    bad = StrokeRequest(REQUEST.p_TBall, REQUEST.v_TBall, np.array([0.6, 0.0, 1.0]), 1.0)
+    bad = StrokeRequest(REQUEST.p_TB, REQUEST.v_TB, np.array([0.6, 0.0, 1.0]), 1.0)
     assert "alpha" in planner.plan(bad, start, 0.0).reason
 
 
 def test_speed_scale_keeps_the_path(model):
     slow = StrokePlanner(model, PlannerConfig(time_scale=0.5))
     fast = StrokePlanner(model)
-    req_slow = StrokeRequest(REQUEST.p_TBall, REQUEST.v_TBall, REQUEST.action, 2.0)
+    req_slow = StrokeRequest(REQUEST.p_TB, REQUEST.v_TB, REQUEST.action, 2.0)
     p_slow = slow.plan(req_slow, JointState(Q_READY), 0.0)
     p_fast = fast.plan(REQUEST, JointState(Q_READY), 0.0)
     assert p_slow.feasible and p_fast.feasible
@@ -176,7 +176,7 @@ def test_replan_from_mid_stroke_state(planner, model):
     first = planner.plan(REQUEST, JointState(Q_READY), 0.0)
     s = first.trajectory.sample(0.3)
     refined = StrokeRequest(
-        REQUEST.p_TBall + np.array([0.0, 0.02, -0.02]), REQUEST.v_TBall, REQUEST.action, 1.01
+        REQUEST.p_TB + np.array([0.0, 0.02, -0.02]), REQUEST.v_TB, REQUEST.action, 1.01
     )
     second = planner.plan(refined, s, 0.3, first.q_hit)
     assert second.feasible, second.reason

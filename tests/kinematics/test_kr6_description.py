@@ -52,23 +52,23 @@ def test_the_racket_weld_is_the_description():
 
 def test_the_chain_is_the_plants_kinematics_and_the_closed_form_is_the_chain():
     """kr6.joint_chain's joint origins and flange orientation equal the MultibodyPlant's link
-    frames (base frame B) at random joint angles; analytic_ik's closed form (its lengths read
+    frames (base frame K) at random joint angles; analytic_ik's closed form (its lengths read
     from the same table) equals the chain, and its inverse reproduces the angles."""
-    from ttdrake.kinematics.robot import X_TB, build_robot_model
+    from ttdrake.kinematics.robot import X_TK, build_robot_model
 
     model = build_robot_model()
-    X_BT = X_TB.inverse()
+    X_KT = X_TK.inverse()
     rng = np.random.default_rng(11)
     for q in rng.uniform(kr6.Q_MIN, kr6.Q_MAX, (40, 6)):
-        origins, R_B6 = kr6.joint_chain(q)
+        origins, R_K6 = kr6.joint_chain(q)
         for i in range(6):
-            X_BL = X_BT.multiply(model.X_TF(q, f"link_{i + 1}"))
-            np.testing.assert_allclose(origins[i], X_BL.translation(), atol=1e-12)
-        np.testing.assert_allclose(R_B6, X_BL.rotation().matrix(), atol=1e-12)
+            X_KL = X_KT.multiply(model.X_TF(q, f"link_{i + 1}"))
+            np.testing.assert_allclose(origins[i], X_KL.translation(), atol=1e-12)
+        np.testing.assert_allclose(R_K6, X_KL.rotation().matrix(), atol=1e-12)
         R_closed, p_closed = analytic_ik.flange_pose(q)
-        np.testing.assert_allclose(R_closed, R_B6, atol=1e-12)
+        np.testing.assert_allclose(R_closed, R_K6, atol=1e-12)
         np.testing.assert_allclose(p_closed, origins[5], atol=1e-12)
-        solutions = np.array(analytic_ik.inverse_flange(R_B6, origins[5]))
+        solutions = np.array(analytic_ik.inverse_flange(R_K6, origins[5]))
         wrapped = np.angle(np.exp(1j * (solutions - q)))  # the +-2 pi copies of A4 and A6
         assert np.min(np.max(np.abs(wrapped), axis=1)) < 1e-8
 
@@ -83,7 +83,7 @@ def test_every_consumer_reads_the_one_description():
         assert getattr(robot, name) is getattr(kr6, name), name
     assert kr6_limits.Q_MIN is kr6.Q_MIN and kr6_limits.Q_MAX is kr6.Q_MAX
     assert kr6_limits.V_MAX is kr6.QD_MAX and kr6_limits.A_MAX is kr6.QDD_MAX
-    np.testing.assert_array_equal(kr6_limits.DEFAULT_P_FR, kr6.p_6R)
+    np.testing.assert_array_equal(kr6_limits.DEFAULT_P_6R, kr6.p_6R)
     lengths = [analytic_ik.A1_Z, analytic_ik.A2_X, analytic_ik.UPPER_ARM, analytic_ik.FLANGE]
     assert lengths == [0.4, 0.025, 0.455, 0.08]
     assert (analytic_ik.FOREARM_X, analytic_ik.FOREARM_Z) == (0.42, 0.035)

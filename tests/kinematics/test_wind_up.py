@@ -176,7 +176,7 @@ def test_wind_up_plan_hits_exactly_and_waits_at_rest(planner, model):
 def test_replan_during_the_hold_keeps_a_wind_up_and_after_the_swing_began_one_segment(planner):
     first = planner.plan(REQUEST, JointState(Q_READY), 0.0)
     moved = StrokeRequest(
-        REQUEST.p_TBall + np.array([0.0, 0.015, -0.01]), REQUEST.v_TBall, REQUEST.action, 1.01
+        REQUEST.p_TB + np.array([0.0, 0.015, -0.01]), REQUEST.v_TB, REQUEST.action, 1.01
     )
     # Holding (0.5 s, the hold lasts from 0.30 to 0.83 s): a new approach and swing.
     t_re = 0.5
@@ -192,7 +192,7 @@ def test_replan_during_the_hold_keeps_a_wind_up_and_after_the_swing_began_one_se
     t_re = first.t_swing + 0.02
     start = first.trajectory.sample(t_re)
     nudged = StrokeRequest(
-        REQUEST.p_TBall + np.array([0.0, 0.0, -0.005]), REQUEST.v_TBall, REQUEST.action, 1.005
+        REQUEST.p_TB + np.array([0.0, 0.0, -0.005]), REQUEST.v_TB, REQUEST.action, 1.005
     )
     late = planner.plan(nudged, start, t_re, first.q_hit)
     assert late.feasible and late.q_wind is None, late.reason
@@ -206,7 +206,7 @@ def test_replan_during_the_hold_keeps_a_wind_up_and_after_the_swing_began_one_se
 def test_without_lead_for_a_wind_up_the_stroke_is_planned_as_before(planner, single):
     """0.3 s from the ready pose: the wind-up (0.47 s at the paper's roll) does not fit, the
     single segment (rolled -15 deg) does, and the plan is the one without the wind-up."""
-    short = StrokeRequest(REQUEST.p_TBall, REQUEST.v_TBall, REQUEST.action, 0.3)
+    short = StrokeRequest(REQUEST.p_TB, REQUEST.v_TB, REQUEST.action, 0.3)
     plan = planner.plan(short, JointState(Q_READY), 0.0)
     before = single.plan(short, JointState(Q_READY), 0.0)
     assert plan.feasible and before.feasible
@@ -220,7 +220,7 @@ def test_without_lead_for_a_wind_up_the_stroke_is_planned_as_before(planner, sin
         plan.trajectory.positions(times), before.trajectory.positions(times), atol=1e-12
     )
     # A request that nothing plans is rejected with the single segment's reason, as before.
-    sooner = StrokeRequest(REQUEST.p_TBall, REQUEST.v_TBall, REQUEST.action, 0.1)
+    sooner = StrokeRequest(REQUEST.p_TB, REQUEST.v_TB, REQUEST.action, 0.1)
     rejected = planner.plan(sooner, JointState(Q_READY), 0.0)
     assert not rejected.feasible
     assert rejected.reason == single.plan(sooner, JointState(Q_READY), 0.0).reason

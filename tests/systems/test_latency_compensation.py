@@ -361,7 +361,7 @@ def test_replanning_with_latency_starts_from_the_commands_already_sent(robot, st
     command stream stays within the limits, and the new hit pose is reached at its time."""
     L = LatencyConfig().command_latency_s  # 8 ms: driver delay and next-cycle set point
     second = StrokeRequest(
-        REQUEST.p_TBall + np.array([0.0, 0.03, -0.02]), REQUEST.v_TBall, REQUEST.action, 1.0062
+        REQUEST.p_TB + np.array([0.0, 0.03, -0.02]), REQUEST.v_TB, REQUEST.action, 1.0062
     )
     q_hit, commands, memory = _run_stroke(stroke_planner, 2, L, second=second, t_switch=0.5)
     assert memory.plans == 2 and memory.rejections == 0

@@ -15,7 +15,7 @@ import numpy as np
 
 from ttdrake.config.loader import ConfigError
 from ttdrake.config.scenario import Scenario
-from ttdrake.kinematics.robot import X_TB
+from ttdrake.kinematics.robot import X_TK
 
 WHERE = "scenario"
 
@@ -38,7 +38,7 @@ def scenario_to_run_args(scenario: Scenario) -> dict[str, Any]:
     goal of each ball is the distribution's), ``episodes``, ``seed``.
 
     ConfigError for what the closed loop cannot honour yet: a robot base other than
-    ``kinematics.robot.X_TB`` (the plant and the planner weld the arm there) and a one-step
+    ``kinematics.robot.X_TK`` (the plant and the planner weld the arm there) and a one-step
     noise profile (the closed loop's errors come from its cameras, estimator and arm).
     """
     from ttdrake.hardware.rsi_guard import GuardConfig
@@ -99,12 +99,12 @@ def scenario_to_run_args(scenario: Scenario) -> dict[str, Any]:
 
 def _check_closed_loop(scenario: Scenario) -> None:
     robot = scenario.robot
-    p_TB = X_TB.translation()
-    if not np.allclose(robot.base_p_TB, p_TB) or not np.allclose(robot.base_rpy_TB, 0.0):
+    p_TK = X_TK.translation()
+    if not np.allclose(robot.base_p_TK, p_TK) or not np.allclose(robot.base_rpy_TK, 0.0):
         raise ConfigError(
             WHERE,
-            "robot.base_p_TB",
-            f"the closed loop places the arm at kinematics.robot.X_TB ({p_TB.tolist()} m, no "
+            "robot.base_p_TK",
+            f"the closed loop places the arm at kinematics.robot.X_TK ({p_TK.tolist()} m, no "
             "rotation); another base pose is not wired into the plant and the planner yet",
         )
     if scenario.world.noise != "none":

@@ -124,10 +124,11 @@ class CamerasConfig:
 
 @dataclass
 class RobotConfig:
-    """Where the KR6 stands and how it starts; its kinematics and limits are in ``models/``."""
+    """Where the KR6 stands and how it starts; its kinematics and limits are in ``models/``. K is
+    the robot's base frame (``base_link``; ``X_TK`` of ``ttdrake.kinematics.robot``)."""
 
-    base_p_TB: list[float] = field(default_factory=lambda: [BASE_X, 0.0, BASE_Z])  # m, B in T
-    base_rpy_TB: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # rad, B in T
+    base_p_TK: list[float] = field(default_factory=lambda: [BASE_X, 0.0, BASE_Z])  # m, K in T
+    base_rpy_TK: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # rad, K in T
     # rad, the ready pose A1..A6: RSI starts there, strokes return there (the planner's q_ready)
     q_ready: list[float] = field(default_factory=lambda: Q_READY.tolist())
     # (0, 1], the strokes' speed: the planner's time_scale and the RSI guard's speed override
@@ -135,10 +136,10 @@ class RobotConfig:
     speed_scale: float = 1.0
 
     def __post_init__(self) -> None:
-        self.base_p_TB = [float(x) for x in self.base_p_TB]
-        self.base_rpy_TB = [float(x) for x in self.base_rpy_TB]
+        self.base_p_TK = [float(x) for x in self.base_p_TK]
+        self.base_rpy_TK = [float(x) for x in self.base_rpy_TK]
         self.q_ready = [float(q) for q in self.q_ready]
-        for name, n in (("base_p_TB", 3), ("base_rpy_TB", 3), ("q_ready", NUM_JOINTS)):
+        for name, n in (("base_p_TK", 3), ("base_rpy_TK", 3), ("q_ready", NUM_JOINTS)):
             value = getattr(self, name)
             if len(value) != n or not np.all(np.isfinite(value)):
                 raise ValueError(f"{name} must be {n} finite values, got {value}")

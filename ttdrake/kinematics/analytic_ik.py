@@ -1,12 +1,12 @@
 """Closed-form forward and inverse kinematics of the KR 6 R900 sixx (spherical wrist).
 
 The closed form of the joint table of ``ttdrake.kinematics.kr6`` (its lengths are read from
-there; tests check it against the chain and the URDF), all in the base frame B. At q = 0 the
-arm points along +x_B. With Rz, Ry, Rx the elementary rotations:
+there; tests check it against the chain and the URDF), all in the base frame K. At q = 0 the
+arm points along +x_K. With Rz, Ry, Rx the elementary rotations:
 
     R_B3 = Rz(-q1) Ry(q2 + q3)                  (A1 turns about -z, A2 and A3 about +y)
     R_36 = Rx(-q4) Ry(q5) Rx(-q6)               (A4 and A6 about -x, A5 about +y)
-    p_BW = Rz(-q1) ([0.025, 0, 0.400] + Ry(q2) [0.455, 0, 0] + Ry(q2 + q3) [0.420, 0, 0.035])
+    p_KW = Rz(-q1) ([0.025, 0, 0.400] + Ry(q2) [0.455, 0, 0] + Ry(q2 + q3) [0.420, 0, 0.035])
 
 W is the wrist centre (the A5 axis on the A4 axis); the flange 6 lies 0.080 m beyond it along
 x_6. The inverse has up to eight branches (shoulder front/back, elbow up/down, wrist flip),
@@ -53,7 +53,7 @@ def rot_z(t: float) -> np.ndarray:
 
 
 def wrist_centre(q: np.ndarray) -> np.ndarray:
-    """p_BW, the wrist centre in the base frame (m) at joint angles q (rad)."""
+    """p_KW, the wrist centre in the base frame (m) at joint angles q (rad)."""
     R1 = rot_z(-q[0])
     return R1 @ (
         np.array([A2_X, 0.0, A1_Z])
@@ -63,19 +63,19 @@ def wrist_centre(q: np.ndarray) -> np.ndarray:
 
 
 def flange_pose(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(R_B6, p_B6): the A6 flange's orientation and position in the base frame."""
-    R_B6 = rot_z(-q[0]) @ rot_y(q[1] + q[2]) @ rot_x(-q[3]) @ rot_y(q[4]) @ rot_x(-q[5])
-    return R_B6, wrist_centre(q) + FLANGE * R_B6[:, 0]
+    """(R_K6, p_K6): the A6 flange's orientation and position in the base frame."""
+    R_K6 = rot_z(-q[0]) @ rot_y(q[1] + q[2]) @ rot_x(-q[3]) @ rot_y(q[4]) @ rot_x(-q[5])
+    return R_K6, wrist_centre(q) + FLANGE * R_K6[:, 0]
 
 
-def inverse_flange(R_B6: np.ndarray, p_B6: np.ndarray) -> list[list[float]]:
-    """Every joint solution (rad, A4 and A6 in [-pi, pi]) that puts the flange at (R_B6, p_B6).
+def inverse_flange(R_K6: np.ndarray, p_K6: np.ndarray) -> list[list[float]]:
+    """Every joint solution (rad, A4 and A6 in [-pi, pi]) that puts the flange at (R_K6, p_K6).
 
     Joint limits are not applied here; an empty list means the wrist centre is out of reach.
     """
     # Scalar math with the math module: numpy's per-call cost dominates on single numbers.
-    p_BW = np.asarray(p_B6, float) - FLANGE * np.asarray(R_B6, float)[:, 0]
-    x, y, z = (float(c) for c in p_BW)
+    p_KW = np.asarray(p_K6, float) - FLANGE * np.asarray(R_K6, float)[:, 0]
+    x, y, z = (float(c) for c in p_KW)
     solutions = []
     for shoulder in (1.0, -1.0):
         q1 = -math.atan2(shoulder * y, shoulder * x)
@@ -91,7 +91,7 @@ def inverse_flange(R_B6: np.ndarray, p_B6: np.ndarray) -> list[list[float]]:
             )
             q2 = -a
             s = _PHI - (a + d)  # q2 + q3
-            M = (rot_z(-q1) @ rot_y(s)).T @ R_B6  # R_36 = Rx(-q4) Ry(q5) Rx(-q6)
+            M = (rot_z(-q1) @ rot_y(s)).T @ R_K6  # R_36 = Rx(-q4) Ry(q5) Rx(-q6)
             m00, m01, m02 = float(M[0, 0]), float(M[0, 1]), float(M[0, 2])
             m10, m11, m20, m21 = float(M[1, 0]), float(M[1, 1]), float(M[2, 0]), float(M[2, 1])
             c5 = min(max(m00, -1.0), 1.0)
@@ -116,11 +116,11 @@ _SHIFTS[:, 5] = np.tile(_TURNS, 3)
 
 
 def inverse_within_limits(
-    R_B6: np.ndarray, p_B6: np.ndarray, q_min: np.ndarray, q_max: np.ndarray
+    R_K6: np.ndarray, p_K6: np.ndarray, q_min: np.ndarray, q_max: np.ndarray
 ) -> np.ndarray:
     """Solutions of ``inverse_flange`` with A4/A6 shifted by +-2 pi, kept if inside the limits:
     shape (m, 6), in ``inverse_flange``'s order with the shifts innermost (m may be 0)."""
-    solutions = inverse_flange(R_B6, p_B6)
+    solutions = inverse_flange(R_K6, p_K6)
     if not solutions:
         return np.zeros((0, 6))
     q = (np.asarray(solutions)[:, None, :] + _SHIFTS[None, :, :]).reshape(-1, 6)

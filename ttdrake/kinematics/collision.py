@@ -53,8 +53,8 @@ def _rx(t: np.ndarray) -> np.ndarray:
     return R
 
 
-def body_poses_B(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Poses of link_1 .. link_6 and the racket link in the base frame B for joint angles q
+def body_poses_K(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Poses of link_1 .. link_6 and the racket link in the base frame K for joint angles q
     (N, 6): rotations (N, 7, 3, 3) and origins (N, 7, 3). The racket link H is welded to the
     flange with X_6H = identity (models/racket.sdf)."""
     q = np.atleast_2d(np.asarray(q, float))
@@ -113,7 +113,7 @@ class CollisionScreen:
         self.model = model
         plant, inspector = model.plant, model.query_object(np.zeros(6)).inspector()
         moving = {plant.GetBodyByName(n).index(): i for i, n in enumerate(MOVING_BODIES)}
-        self._X_TB = model.X_TB.GetAsMatrix4()
+        self._X_TK = model.X_TK.GetAsMatrix4()
         caps_of: dict = {}  # geometry id -> indices into the capsule arrays
         cap_a, cap_b, cap_r, cap_body = [], [], [], []
         boxes = {}  # geometry id -> (R_TG, p_TG, half extents)
@@ -161,8 +161,8 @@ class CollisionScreen:
         self.reach = self._reach()
         # The kernels' arguments after q: the base pose, the covers, the pairs, the boxes.
         self._scene = (
-            self._X_TB[:3, :3].copy(),
-            self._X_TB[:3, 3].copy(),
+            self._X_TK[:3, :3].copy(),
+            self._X_TK[:3, 3].copy(),
             self._cap_a,
             self._cap_b,
             self._cap_r,
@@ -203,9 +203,9 @@ class CollisionScreen:
                 raise RuntimeError(f"closed-form kinematics disagree with the plant at {name}")
 
     def _poses_T(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        R_B, p_B = body_poses_B(q)
-        R_TB, p_TB = self._X_TB[:3, :3], self._X_TB[:3, 3]
-        return R_TB @ R_B, p_B @ R_TB.T + p_TB
+        R_K, p_K = body_poses_K(q)
+        R_TK, p_TK = self._X_TK[:3, :3], self._X_TK[:3, 3]
+        return R_TK @ R_K, p_K @ R_TK.T + p_TK
 
     def lower_bound(self, q: np.ndarray) -> np.ndarray:
         """A lower bound (m) on the smallest distance over SceneGraph's candidate pairs, for each
@@ -310,7 +310,7 @@ _AXIS = np.array([0, 1, 1, 2, 1, 2], dtype=np.int64)
 
 @njit(cache=True)
 def _bound_one(
-    qn, R_TB, p_TB, cap_a, cap_b, cap_r, cap_body, cap_k, cc, cb, box_R, box_p, box_h, work
+    qn, R_TK, p_TK, cap_a, cap_b, cap_r, cap_body, cap_k, cc, cb, box_R, box_p, box_h, work
 ) -> tuple[float, float]:
     """The lower bounds for one configuration qn (6,): (over the pairs of moving covers, over
     the pairs of a moving cover and a fixed box); ``CollisionScreen.lower_bound`` is the
@@ -318,9 +318,9 @@ def _bound_one(
     Rb, pb, A, B, R, Rn, p = work
     m = cap_a.shape[0]
     for r in range(3):
-        p[r] = p_TB[r]
+        p[r] = p_TK[r]
         for c in range(3):
-            R[r, c] = R_TB[r, c]
+            R[r, c] = R_TK[r, c]
     for i in range(6):
         for r in range(3):
             p[r] += R[r, 0] * _OFFSETS[i, 0] + R[r, 1] * _OFFSETS[i, 1] + R[r, 2] * _OFFSETS[i, 2]
@@ -412,11 +412,11 @@ def _work(m: int) -> tuple:
 
 @njit(cache=True)
 def _lower_bounds(
-    q, R_TB, p_TB, cap_a, cap_b, cap_r, cap_body, cap_k, cc, cb, box_R, box_p, box_h, work, out
+    q, R_TK, p_TK, cap_a, cap_b, cap_r, cap_body, cap_k, cc, cb, box_R, box_p, box_h, work, out
 ):
     for n in range(q.shape[0]):
         d_self, d_fixed = _bound_one(
-            q[n], R_TB, p_TB, cap_a, cap_b, cap_r, cap_body, cap_k, cc, cb, box_R, box_p, box_h,
+            q[n], R_TK, p_TK, cap_a, cap_b, cap_r, cap_body, cap_k, cc, cb, box_R, box_p, box_h,
             work,
         )  # fmt: skip
         out[n] = min(d_self, d_fixed)
@@ -424,7 +424,7 @@ def _lower_bounds(
 
 @njit(cache=True)
 def _suspects_along(
-    q, R_TB, p_TB, cap_a, cap_b, cap_r, cap_body, cap_k, cc, cb, box_R, box_p, box_h, work,
+    q, R_TK, p_TK, cap_a, cap_b, cap_r, cap_body, cap_k, cc, cb, box_R, box_p, box_h, work,
     reach, suspect,
 ):  # fmt: skip
     """Conservative advancement along a sequence of configurations. After sample n, with
@@ -436,7 +436,7 @@ def _suspects_along(
     total = q.shape[0]
     while n < total:
         d_self, d_fixed = _bound_one(
-            q[n], R_TB, p_TB, cap_a, cap_b, cap_r, cap_body, cap_k, cc, cb, box_R, box_p, box_h,
+            q[n], R_TK, p_TK, cap_a, cap_b, cap_r, cap_body, cap_k, cc, cb, box_R, box_p, box_h,
             work,
         )  # fmt: skip
         if not (d_self > 0.0 and d_fixed > 0.0):

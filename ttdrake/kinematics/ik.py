@@ -61,16 +61,16 @@ class RacketIk:
         self._options.SetOption(self._solver.solver_id(), "Major iterations limit", 50)
         X_6R = model.plant.CalcRelativeTransform(model.plant_context, model.frame_6, model.frame_R)
         self._X_R6 = X_6R.inverse()
-        self._X_BT = model.X_TB.inverse()
+        self._X_KT = model.X_TK.inverse()
         # Joint-space distance weights for choosing a branch: a joint with a low acceleration
         # limit costs more per radian (it takes longer to move).
         self._branch_weights = 1.0 / np.sqrt(QDD_MAX)
 
     def closed_form(self, X_TR: RigidTransform, q_ref: np.ndarray) -> np.ndarray | None:
         """Closed-form solution inside the (margined) limits nearest q_ref, or None."""
-        X_B6 = self._X_BT.multiply(X_TR).multiply(self._X_R6)
+        X_K6 = self._X_KT.multiply(X_TR).multiply(self._X_R6)
         candidates = inverse_within_limits(
-            X_B6.rotation().matrix(), X_B6.translation(), self.q_lower, self.q_upper
+            X_K6.rotation().matrix(), X_K6.translation(), self.q_lower, self.q_upper
         )
         if len(candidates) == 0:
             return None

@@ -21,10 +21,10 @@ import numpy as np
 
 NUM_JOINTS = 6
 
-#: Joint origins (m) in the previous link frame, A1..A6 (A1's in the base frame B: the mounting
+#: Joint origins (m) in the previous link frame, A1..A6 (A1's in the base frame K: the mounting
 #: flange of the base, z up), and the joint axes (unit vectors in the joint frame). Joint angle
 #: = controller axis angle, no offsets (FACTS.md, "KR 6 R900 sixx kinematics"). At q = 0 the
-#: arm points along +x_B.
+#: arm points along +x_K.
 JOINT_ORIGINS = np.array(
     [
         [0.0, 0.0, 0.400],
@@ -88,8 +88,8 @@ def axis_angle_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
 
 
 def joint_chain(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The chain of the joint table at joint angles ``q`` (rad): (p_BJ (6, 3), the origin of
-    joint i's frame in B for i = 1..6 with A6's the flange origin, m; R_B6, the flange's
+    """The chain of the joint table at joint angles ``q`` (rad): (p_KJ (6, 3), the origin of
+    joint i's frame in K for i = 1..6 with A6's the flange origin, m; R_K6, the flange's
     orientation)."""
     q = np.asarray(q, dtype=float)
     if q.shape != (NUM_JOINTS,):

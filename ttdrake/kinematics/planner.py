@@ -88,14 +88,14 @@ _WIND_UP_AT_EVERY_ROLL_LEAD_S = 0.4
 class StrokeRequest:
     """What the policy asks for: the ball at the hit, the action, and when (table frame T)."""
 
-    p_TBall: np.ndarray  # m, ball centre at the hit (on the hitting plane)
-    v_TBall: np.ndarray  # m/s, incoming ball velocity at the hit (its y sets gamma)
+    p_TB: np.ndarray  # m, ball centre at the hit (on the hitting plane)
+    v_TB: np.ndarray  # m/s, incoming ball velocity at the hit (its y sets gamma)
     action: np.ndarray  # (alpha rad, beta rad, racket speed m/s along +x_T)
     t_hit: float  # s, hit time on the planner's clock
 
     def as_vector(self) -> np.ndarray:
-        """[p_TBall(3), v_TBall(3), alpha, beta, speed, t_hit]: the StrokePlanner's input port."""
-        return np.concatenate([self.p_TBall, self.v_TBall, self.action, [self.t_hit]]).astype(float)
+        """[p_TB(3), v_TB(3), alpha, beta, speed, t_hit]: the StrokePlanner's input port."""
+        return np.concatenate([self.p_TB, self.v_TB, self.action, [self.t_hit]]).astype(float)
 
     @staticmethod
     def from_vector(x: np.ndarray) -> StrokeRequest:
@@ -122,9 +122,7 @@ def racket_target(request: StrokeRequest, roll: float = 0.0) -> RacketTarget:
     normal, the blade centre and the racket velocity stay the same, and so does the bounce
     (``ttdrake.physics.racket``: the contact models act along the normal only).
     """
-    p_TR, R_TR, v_TR = racket_state_at_hit(
-        request.p_TBall, request.v_TBall, request.action, BALL_RADIUS
-    )
+    p_TR, R_TR, v_TR = racket_state_at_hit(request.p_TB, request.v_TB, request.action, BALL_RADIUS)
     R = RotationMatrix(R_TR)
     if roll != 0.0:
         R = R.multiply(RotationMatrix.MakeXRotation(roll))

@@ -1,12 +1,13 @@
 """The KR 6 R900 sixx with its racket, the table and the floor, in one MultibodyPlant.
 
-This module is the one place that documents where the robot stands (``X_TB``) and its limits.
+This module is the one place that documents where the robot stands (``X_TK``) and its limits.
 
 Frames (monogram notation):
 
 - T: the table frame of ``ttdrake.physics.table`` (origin at the middle of the robot's end line on
   the surface, x_T towards the opponent, z_T up). The plant's world frame W is T.
-- B: the robot's base frame (``base_link`` of models/kr6r900sixx.urdf), on the floor.
+- K: the robot's base frame (``base_link`` of models/kr6r900sixx.urdf, KUKA's ROBROOT), on the
+  floor. (B is the ball: ``p_TB`` is the ball's position, ``X_TK`` the base's pose.)
 - 6: the A6 flange (``link_6``), x_6 the flange normal.
 - R: the racket frame (``racket_centre`` of models/racket.sdf), the blade centre with x_R the face
   normal, as in ``ttdrake.physics.racket``. The racket sits on an L-bracket pitched by
@@ -14,7 +15,7 @@ Frames (monogram notation):
   the face normal is the flange normal turned 25 deg towards -z_6.
 
 Base pose (choose, FACTS.md leaves it open): the robot stands on a 0.13 m plinth, centred
-behind the robot's end line and facing the opponent (x_B = x_T), its A1 axis 0.78 m behind the
+behind the robot's end line and facing the opponent (x_K = x_T), its A1 axis 0.78 m behind the
 end line (0.58 m behind the hitting plane x_T = -0.20 m, ``HIT_PLANE_X``), its base plate
 0.63 m below the table surface (the A2 axis 0.23 m below it). The arm works "forearm up": the
 upper arm about horizontal, the forearm about vertical, the racket above the wrist on its
@@ -116,9 +117,9 @@ QDDD_MAX = 50.0 * QDD_MAX  # rad/s^3
 # the table surface on a 0.13 m plinth, facing the opponent.
 BASE_X = -0.78  # m, x_T of the A1 axis
 BASE_Z = -0.63  # m, z_T of the base plate (the floor is at -TABLE_HEIGHT = -0.76 m)
-X_TB = RigidTransform(RotationMatrix(), np.array([BASE_X, 0.0, BASE_Z]))
-_CELL_X_TB = X_TB  # the cell's base pose, for the functions whose X_TB argument shadows it
-PEDESTAL_SIZE = (0.40, 0.40)  # m, footprint of the pedestal box under the base (x_B, y_B)
+X_TK = RigidTransform(RotationMatrix(), np.array([BASE_X, 0.0, BASE_Z]))
+_CELL_X_TK = X_TK  # the cell's base pose, for the functions whose X_TK argument shadows it
+PEDESTAL_SIZE = (0.40, 0.40)  # m, footprint of the pedestal box under the base (x_K, y_K)
 
 # Ready pose (choose, see the module docstring) and the racket frame on the flange, X_6R (the
 # weld in racket.sdf, its bracket frame and racket_centre): written once in kinematics/kr6.py,
@@ -141,7 +142,7 @@ class RobotModel:
     sg_context: Context = field(repr=False)
     frame_R: Frame = field(repr=False)
     frame_6: Frame = field(repr=False)
-    X_TB: RigidTransform = field(repr=False)
+    X_TK: RigidTransform = field(repr=False)
 
     def set_q(self, q: np.ndarray) -> None:
         """Write the joint angles q (rad, A1..A6) into the model's context."""
@@ -196,13 +197,13 @@ class RobotModel:
         return slice(start, start + NUM_JOINTS)
 
 
-def _add_pedestal(plant: MultibodyPlant, X_TB: RigidTransform) -> None:
+def _add_pedestal(plant: MultibodyPlant, X_TK: RigidTransform) -> None:
     """A box from the floor up to the base plate, as world geometry (collision and visual)."""
-    height = X_TB.translation()[2] + TABLE_HEIGHT
+    height = X_TK.translation()[2] + TABLE_HEIGHT
     if height <= 1e-3:
         return
     box = Box(PEDESTAL_SIZE[0], PEDESTAL_SIZE[1], height)
-    X_TP = RigidTransform(X_TB.rotation(), X_TB.translation() - np.array([0.0, 0.0, height / 2]))
+    X_TP = RigidTransform(X_TK.rotation(), X_TK.translation() - np.array([0.0, 0.0, height / 2]))
     world = plant.world_body()
     plant.RegisterCollisionGeometry(world, X_TP, box, "pedestal", CoulombFriction(0.5, 0.5))
     plant.RegisterVisualGeometry(world, X_TP, box, "pedestal", np.array([0.3, 0.3, 0.3, 1.0]))
@@ -218,19 +219,19 @@ class RobotInstances:
 
 
 def add_robot_model(
-    plant: MultibodyPlant, X_TB: RigidTransform | None = None, with_table: bool = True
+    plant: MultibodyPlant, X_TK: RigidTransform | None = None, with_table: bool = True
 ) -> RobotInstances:
-    """Add the KR6 welded at X_TB (None: the cell's base pose, ``kinematics.robot.X_TB``; table
+    """Add the KR6 welded at X_TK (None: the cell's base pose, ``kinematics.robot.X_TK``; table
     frame = world), its pedestal, the racket on the flange
     and, with ``with_table``, the table, net and floor (models/table.sdf) to an unfinalised
     ``plant``. The one description of the robot cell: the planner's model, the simulated plant
     and the stroke recordings all build theirs with it."""
-    X_TB = _CELL_X_TB if X_TB is None else X_TB
+    X_TK = _CELL_X_TK if X_TK is None else X_TK
     parser = Parser(plant)
     (robot,) = parser.AddModels(str(model_path("kr6r900sixx.urdf")))
     (racket,) = parser.AddModels(str(model_path("racket.sdf")))
-    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("base_link", robot), X_TB)
-    _add_pedestal(plant, X_TB)
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("base_link", robot), X_TK)
+    _add_pedestal(plant, X_TK)
     plant.WeldFrames(plant.GetFrameByName("link_6", robot), plant.GetFrameByName("racket", racket))
     table = None
     if with_table:
@@ -240,19 +241,19 @@ def add_robot_model(
 
 
 def build_robot_model(
-    X_TB: RigidTransform | None = None, with_table: bool = True, meshcat: Meshcat | None = None
+    X_TK: RigidTransform | None = None, with_table: bool = True, meshcat: Meshcat | None = None
 ) -> RobotModel:
-    """Parse the KR6, weld its base at X_TB (None: the cell's base pose; table frame = world)
+    """Parse the KR6, weld its base at X_TK (None: the cell's base pose; table frame = world)
     and the racket on the flange.
 
     ``with_table`` adds the table, the net and the floor (models/table.sdf), welded with the
     table's model frame at the world origin. With ``meshcat``, a MeshcatVisualizer shows the
     plant's illustration geometry there (publish with ``diagram.ForcedPublish``).
     """
-    X_TB = _CELL_X_TB if X_TB is None else X_TB
+    X_TK = _CELL_X_TK if X_TK is None else X_TK
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
-    added = add_robot_model(plant, X_TB, with_table)
+    added = add_robot_model(plant, X_TK, with_table)
     plant.Finalize()
     if meshcat is not None:
         MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat)
@@ -270,7 +271,7 @@ def build_robot_model(
         sg_context=sg_context,
         frame_R=plant.GetFrameByName("racket_centre", added.racket),
         frame_6=plant.GetFrameByName("link_6", added.robot),
-        X_TB=X_TB,
+        X_TK=X_TK,
     )
     model.set_q(Q_READY)
     return model
