@@ -34,11 +34,13 @@ from ttdrake.kinematics.kr6 import (
 V_MAX = QD_MAX  # rad/s
 A_MAX = QDD_MAX  # rad/s^2
 
-#: Racket centre in the A6 flange frame 6 (``ttdrake.kinematics.kr6``), metres: the
-#: blade centre of the pitched L-bracket mount, p_6R = Ry(25 deg) (0.03, 0, 0.15) m, about
-#: (0.09, 0, 0.123) m, written once in kinematics/kr6.py. (It was (0.15, 0, 0), on the flange
-#: axis, 137 mm from the real blade centre.)
-DEFAULT_P_6R: tuple[float, float, float] = tuple(float(v) for v in p_6R)
+
+def mount_p_6R() -> tuple[float, float, float]:
+    """Racket centre in the A6 flange frame 6 (m), as ``ttdrake.kinematics.kr6.p_6R`` is now: the
+    blade centre of the pitched L-bracket mount, Ry(25 deg) (0.03, 0, 0.15) m, about (0.09, 0,
+    0.123) m. The fence's default point. (It was (0.15, 0, 0), on the flange axis, 137 mm from
+    the real blade centre.)"""
+    return tuple(float(v) for v in p_6R)
 
 
 @dataclass(frozen=True)
@@ -82,12 +84,14 @@ def kuka_abc(R: np.ndarray) -> np.ndarray:
     )
 
 
-def forward_kinematics(q: np.ndarray, p_6R: tuple[float, float, float] = DEFAULT_P_6R) -> dict:
+def forward_kinematics(q: np.ndarray, p_6R: tuple[float, float, float] | None = None) -> dict:
     """Key points of the KR6 in the robot base frame K for joint angles ``q`` (rad).
 
     Returns a dict of 3-vectors (metres, expressed in K): ``p_KW`` the wrist centre (A5 axis),
-    ``p_K6`` the A6 flange origin and ``p_KR`` the racket centre (``p_6R`` in the flange frame 6).
+    ``p_K6`` the A6 flange origin and ``p_KR`` the racket centre (``p_6R`` in the flange frame 6;
+    None: the mount's, :func:`mount_p_6R`).
     """
+    p_6R = mount_p_6R() if p_6R is None else p_6R
     origins, R_K6 = joint_chain(q)
     return {
         "p_KW": origins[4].copy(),
@@ -109,7 +113,7 @@ class WorkspaceFence:
 
     p_min: tuple[float, float, float] = (-1.2, -1.2, 0.05)
     p_max: tuple[float, float, float] = (1.2, 1.2, 1.6)
-    p_6R: tuple[float, float, float] = DEFAULT_P_6R
+    p_6R: tuple[float, float, float] = field(default_factory=mount_p_6R)  # m, racket centre in 6
 
     def contains(self, q: np.ndarray) -> bool:
         """True when every checked point of the arm at joint angles ``q`` (rad) is in the box."""

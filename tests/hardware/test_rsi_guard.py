@@ -126,11 +126,11 @@ def test_fence_points_are_the_urdf_frames() -> None:
     """The fence's wrist, flange and racket points (pydrake-free FK) against link_5, link_6 and
     racket_centre of the robot model, in the base frame K, at random joint angles; the racket
     point is the pitched mount's blade centre p_6R, and it is a point the fence checks."""
-    from ttdrake.hardware.kr6_limits import DEFAULT_P_6R, forward_kinematics
+    from ttdrake.hardware.kr6_limits import forward_kinematics, mount_p_6R
     from ttdrake.kinematics.kr6 import Q_READY, p_6R
     from ttdrake.kinematics.robot import X_TK, build_robot_model
 
-    np.testing.assert_array_equal(DEFAULT_P_6R, p_6R)
+    np.testing.assert_array_equal(mount_p_6R(), p_6R)
     np.testing.assert_array_equal(WorkspaceFence().p_6R, p_6R)
     model = build_robot_model()
     X_KT = X_TK.inverse()

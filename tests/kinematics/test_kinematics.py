@@ -89,7 +89,7 @@ def test_wrist_centre_reach_is_0_9015(model):
         p = _p_K(model, np.array([0.0, 0.0, q3, 0.0, 0.0, 0.0]), "link_5")
         reach = max(reach, np.hypot(p[0], p[1]))
     assert reach == pytest.approx(0.9015, abs=1e-4)
-    assert aik.WRIST_REACH == pytest.approx(0.9015, abs=1e-4)
+    assert aik.lengths().wrist_reach == pytest.approx(0.9015, abs=1e-4)
 
 
 def test_closed_form_fk_matches_drake(model):

@@ -83,7 +83,7 @@ def test_every_consumer_reads_the_one_description():
         assert getattr(robot, name) is getattr(kr6, name), name
     assert kr6_limits.Q_MIN is kr6.Q_MIN and kr6_limits.Q_MAX is kr6.Q_MAX
     assert kr6_limits.V_MAX is kr6.QD_MAX and kr6_limits.A_MAX is kr6.QDD_MAX
-    np.testing.assert_array_equal(kr6_limits.DEFAULT_P_6R, kr6.p_6R)
-    lengths = [analytic_ik.A1_Z, analytic_ik.A2_X, analytic_ik.UPPER_ARM, analytic_ik.FLANGE]
-    assert lengths == [0.4, 0.025, 0.455, 0.08]
-    assert (analytic_ik.FOREARM_X, analytic_ik.FOREARM_Z) == (0.42, 0.035)
+    np.testing.assert_array_equal(kr6_limits.WorkspaceFence().p_6R, kr6.p_6R)
+    L = analytic_ik.lengths()
+    assert [L.a1_z, L.a2_x, L.upper_arm, L.flange] == [0.4, 0.025, 0.455, 0.08]
+    assert (L.forearm_x, L.forearm_z) == (0.42, 0.035)

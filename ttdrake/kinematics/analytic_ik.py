@@ -17,21 +17,47 @@ warm-start Drake's InverseKinematics on the chosen branch.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
 from ttdrake.kinematics.kr6 import JOINT_ORIGINS
 
-# The lengths of the one joint table (``ttdrake.kinematics.kr6.JOINT_ORIGINS``):
-A1_Z = float(JOINT_ORIGINS[0, 2])  # m, 0.400: A2 axis above the base
-A2_X = float(JOINT_ORIGINS[1, 0])  # m, 0.025: A2 axis in front of the A1 axis
-UPPER_ARM = float(JOINT_ORIGINS[2, 0])  # m, 0.455: A2 to A3
-FOREARM_X = float(JOINT_ORIGINS[4, 0])  # m, 0.420: A4 origin to the wrist centre along x_4
-FOREARM_Z = float(JOINT_ORIGINS[3, 2])  # m, 0.035: A3 to the A4 axis along z_3
-FLANGE = float(JOINT_ORIGINS[5, 0])  # m, 0.080: wrist centre to the flange face
-FOREARM = float(np.hypot(FOREARM_X, FOREARM_Z))  # m, A3 to the wrist centre
-_PHI = float(np.arctan2(FOREARM_Z, FOREARM_X))  # rad, forearm offset angle
-WRIST_REACH = A2_X + UPPER_ARM + FOREARM  # m, 0.9015: farthest wrist centre from the A1 axis
+
+class Lengths(NamedTuple):
+    """The closed form's lengths (m) and the forearm's offset angle (rad), read from the one
+    joint table (``ttdrake.kinematics.kr6.JOINT_ORIGINS``) when a function is called, so a changed
+    table reaches the closed form (tests/physics/test_single_source.py)."""
+
+    a1_z: float  # 0.400: A2 axis above the base
+    a2_x: float  # 0.025: A2 axis in front of the A1 axis
+    upper_arm: float  # 0.455: A2 to A3
+    forearm_x: float  # 0.420: A4 origin to the wrist centre along x_4
+    forearm_z: float  # 0.035: A3 to the A4 axis along z_3
+    flange: float  # 0.080: wrist centre to the flange face
+    forearm: float  # A3 to the wrist centre
+    phi: float  # forearm offset angle
+
+    @property
+    def wrist_reach(self) -> float:
+        """m, 0.9015: the farthest the wrist centre gets from the A1 axis."""
+        return self.a2_x + self.upper_arm + self.forearm
+
+
+def lengths() -> Lengths:
+    """The closed form's lengths from the joint table as it is now."""
+    o = JOINT_ORIGINS
+    fx, fz = float(o[4, 0]), float(o[3, 2])
+    return Lengths(
+        float(o[0, 2]),
+        float(o[1, 0]),
+        float(o[2, 0]),
+        fx,
+        fz,
+        float(o[5, 0]),
+        float(np.hypot(fx, fz)),  # numpy's, as before: the same last bit
+        float(np.arctan2(fz, fx)),
+    )
 
 
 def rot_x(t: float) -> np.ndarray:
@@ -54,18 +80,19 @@ def rot_z(t: float) -> np.ndarray:
 
 def wrist_centre(q: np.ndarray) -> np.ndarray:
     """p_KW, the wrist centre in the base frame (m) at joint angles q (rad)."""
+    L = lengths()
     R1 = rot_z(-q[0])
     return R1 @ (
-        np.array([A2_X, 0.0, A1_Z])
-        + rot_y(q[1]) @ np.array([UPPER_ARM, 0.0, 0.0])
-        + rot_y(q[1] + q[2]) @ np.array([FOREARM_X, 0.0, FOREARM_Z])
+        np.array([L.a2_x, 0.0, L.a1_z])
+        + rot_y(q[1]) @ np.array([L.upper_arm, 0.0, 0.0])
+        + rot_y(q[1] + q[2]) @ np.array([L.forearm_x, 0.0, L.forearm_z])
     )
 
 
 def flange_pose(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(R_K6, p_K6): the A6 flange's orientation and position in the base frame."""
     R_K6 = rot_z(-q[0]) @ rot_y(q[1] + q[2]) @ rot_x(-q[3]) @ rot_y(q[4]) @ rot_x(-q[5])
-    return R_K6, wrist_centre(q) + FLANGE * R_K6[:, 0]
+    return R_K6, wrist_centre(q) + lengths().flange * R_K6[:, 0]
 
 
 def inverse_flange(R_K6: np.ndarray, p_K6: np.ndarray) -> list[list[float]]:
@@ -74,23 +101,23 @@ def inverse_flange(R_K6: np.ndarray, p_K6: np.ndarray) -> list[list[float]]:
     Joint limits are not applied here; an empty list means the wrist centre is out of reach.
     """
     # Scalar math with the math module: numpy's per-call cost dominates on single numbers.
-    p_KW = np.asarray(p_K6, float) - FLANGE * np.asarray(R_K6, float)[:, 0]
+    L = lengths()
+    upper, fore = L.upper_arm, L.forearm
+    p_KW = np.asarray(p_K6, float) - L.flange * np.asarray(R_K6, float)[:, 0]
     x, y, z = (float(c) for c in p_KW)
     solutions = []
     for shoulder in (1.0, -1.0):
         q1 = -math.atan2(shoulder * y, shoulder * x)
-        u = shoulder * math.hypot(x, y) - A2_X
-        v = z - A1_Z
-        c = (u * u + v * v - UPPER_ARM**2 - FOREARM**2) / (2.0 * UPPER_ARM * FOREARM)
+        u = shoulder * math.hypot(x, y) - L.a2_x
+        v = z - L.a1_z
+        c = (u * u + v * v - upper**2 - fore**2) / (2.0 * upper * fore)
         if abs(c) > 1.0:
             continue
         for elbow in (1.0, -1.0):
             d = elbow * math.acos(c)
-            a = math.atan2(v, u) - math.atan2(
-                FOREARM * math.sin(d), UPPER_ARM + FOREARM * math.cos(d)
-            )
+            a = math.atan2(v, u) - math.atan2(fore * math.sin(d), upper + fore * math.cos(d))
             q2 = -a
-            s = _PHI - (a + d)  # q2 + q3
+            s = L.phi - (a + d)  # q2 + q3
             M = (rot_z(-q1) @ rot_y(s)).T @ R_K6  # R_36 = Rx(-q4) Ry(q5) Rx(-q6)
             m00, m01, m02 = float(M[0, 0]), float(M[0, 1]), float(M[0, 2])
             m10, m11, m20, m21 = float(M[1, 0]), float(M[1, 1]), float(M[2, 0]), float(M[2, 1])

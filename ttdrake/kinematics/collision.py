@@ -8,8 +8,9 @@ sends only the rest to SceneGraph:
   is covered by a few spheres (each point of the geometry lies inside one of them), fixed in its
   body frame;
 - the fixed geometry (base, pedestal, table top, net, legs, floor) stays as exact boxes;
-- the body poses of all samples come from the closed-form forward kinematics (numpy,
-  vectorised, the chain of models/kr6r900sixx.urdf, checked against the plant on construction);
+- the body poses of all samples come from the compiled kernel's chain of the joint table
+  (``kinematics.kr6``, the one the plant's URDF joints are written from; taken when the screen
+  is built and checked against the plant then);
 - for each pair of geometries SceneGraph would test (its collision candidates: the same filters),
   the distance between the covers is a lower bound on the true distance. A sample whose bound is
   positive for every pair is collision free; any other sample is checked by SceneGraph itself.
@@ -25,59 +26,38 @@ import numpy as np
 from numba import njit
 from pydrake.geometry import Box, Capsule, Cylinder, Ellipsoid, Sphere
 
-from ttdrake.kinematics import analytic_ik as aik
+from ttdrake.kinematics.kr6 import JOINT_AXES, JOINT_ORIGINS, link_frames
 from ttdrake.kinematics.robot import RobotModel
 
 MOVING_BODIES = ("link_1", "link_2", "link_3", "link_4", "link_5", "link_6", "racket")
 _SPHERE_STEP = 0.04  # m, largest spacing of cover spheres along a geometry
 
 
-def _rz(t: np.ndarray) -> np.ndarray:
-    c, s = np.cos(t), np.sin(t)
-    R = np.zeros(t.shape + (3, 3))
-    R[..., 0, 0], R[..., 0, 1], R[..., 1, 0], R[..., 1, 1], R[..., 2, 2] = c, -s, s, c, 1.0
-    return R
-
-
-def _ry(t: np.ndarray) -> np.ndarray:
-    c, s = np.cos(t), np.sin(t)
-    R = np.zeros(t.shape + (3, 3))
-    R[..., 0, 0], R[..., 0, 2], R[..., 2, 0], R[..., 2, 2], R[..., 1, 1] = c, s, -s, c, 1.0
-    return R
-
-
-def _rx(t: np.ndarray) -> np.ndarray:
-    c, s = np.cos(t), np.sin(t)
-    R = np.zeros(t.shape + (3, 3))
-    R[..., 1, 1], R[..., 1, 2], R[..., 2, 1], R[..., 2, 2], R[..., 0, 0] = c, -s, s, c, 1.0
-    return R
-
-
 def body_poses_K(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Poses of link_1 .. link_6 and the racket link in the base frame K for joint angles q
-    (N, 6): rotations (N, 7, 3, 3) and origins (N, 7, 3). The racket link H is welded to the
-    flange with X_6H = identity (models/racket.sdf)."""
+    (N, 6): rotations (N, 7, 3, 3) and origins (N, 7, 3), from the one joint table
+    (``kr6.link_frames``). The racket link H is welded to the flange with X_6H = identity
+    (models/racket.sdf)."""
     q = np.atleast_2d(np.asarray(q, float))
-    n = q.shape[0]
-    R = np.empty((n, 7, 3, 3))
-    p = np.empty((n, 7, 3))
-    joint_rot = (
-        lambda t: _rz(-t),
-        _ry,
-        _ry,
-        lambda t: _rx(-t),
-        _ry,
-        lambda t: _rx(-t),
-    )
-    R_prev = np.broadcast_to(np.eye(3), (n, 3, 3))
-    p_prev = np.zeros((n, 3))
-    for i in range(6):
-        p_i = p_prev + R_prev @ _OFFSETS[i]
-        R_i = R_prev @ joint_rot[i](q[:, i])
-        R[:, i], p[:, i] = R_i, p_i
-        R_prev, p_prev = R_i, p_i
+    R = np.empty((len(q), 7, 3, 3))
+    p = np.empty((len(q), 7, 3))
+    for n, qn in enumerate(q):
+        p[n, :6], R[n, :6] = link_frames(qn)
     R[:, 6], p[:, 6] = R[:, 5], p[:, 5]
     return R, p
+
+
+def axis_codes(axes: np.ndarray) -> np.ndarray:
+    """The compiled kernel's code of each joint axis (0: -z, 1: +y, 2: -x, the KR6's); a
+    ValueError for another axis (the kernel's rotations are written out for these three)."""
+    known = {(0.0, 0.0, -1.0): 0, (0.0, 1.0, 0.0): 1, (-1.0, 0.0, 0.0): 2}
+    codes = []
+    for axis in np.asarray(axes, float):
+        key = tuple(float(a) for a in axis)
+        if key not in known:
+            raise ValueError(f"the collision screen handles joint axes -z, +y and -x, got {key}")
+        codes.append(known[key])
+    return np.array(codes, dtype=np.int64)
 
 
 def cover_capsules(shape, X_BG: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, float]]:
@@ -114,6 +94,8 @@ class CollisionScreen:
         plant, inspector = model.plant, model.query_object(np.zeros(6)).inspector()
         moving = {plant.GetBodyByName(n).index(): i for i, n in enumerate(MOVING_BODIES)}
         self._X_TK = model.X_TK.GetAsMatrix4()
+        # the joint table when the screen is built (the model was loaded from it: _check_fk)
+        self._offsets = np.array(JOINT_ORIGINS, dtype=float)
         caps_of: dict = {}  # geometry id -> indices into the capsule arrays
         cap_a, cap_b, cap_r, cap_body = [], [], [], []
         boxes = {}  # geometry id -> (R_TG, p_TG, half extents)
@@ -163,6 +145,8 @@ class CollisionScreen:
         self._scene = (
             self._X_TK[:3, :3].copy(),
             self._X_TK[:3, 3].copy(),
+            self._offsets,
+            axis_codes(JOINT_AXES),
             self._cap_a,
             self._cap_b,
             self._cap_r,
@@ -183,7 +167,7 @@ class CollisionScreen:
         j by dq moves no such point by more than |dq| reach[j]. By the triangle inequality: the
         joint offsets out to the cover's body (their lengths, whatever the rotations), plus the
         cover's farthest end from that body's origin, plus its radius."""
-        offsets = np.linalg.norm(_OFFSETS, axis=1)
+        offsets = np.linalg.norm(self._offsets, axis=1)
         ends = np.maximum(np.linalg.norm(self._cap_a, axis=1), np.linalg.norm(self._cap_b, axis=1))
         reach = np.zeros(6)
         for j in range(6):
@@ -294,24 +278,11 @@ def _box_dist(x, y, z, R, p, h) -> float:
     return math.sqrt(acc)
 
 
-_OFFSETS = np.array(
-    [
-        [0.0, 0.0, aik.A1_Z],
-        [aik.A2_X, 0.0, 0.0],
-        [aik.UPPER_ARM, 0.0, 0.0],
-        [0.0, 0.0, aik.FOREARM_Z],
-        [aik.FOREARM_X, 0.0, 0.0],
-        [aik.FLANGE, 0.0, 0.0],
-    ]
-)
-# Joint axes in the parent frame (models/kr6r900sixx.urdf): 0 = -z, 1 = +y, 2 = -x.
-_AXIS = np.array([0, 1, 1, 2, 1, 2], dtype=np.int64)
-
-
 @njit(cache=True)
 def _bound_one(
-    qn, R_TK, p_TK, cap_a, cap_b, cap_r, cap_body, cap_k, cc, cb, box_R, box_p, box_h, work
-) -> tuple[float, float]:
+    qn, R_TK, p_TK, offsets, axis, cap_a, cap_b, cap_r, cap_body, cap_k, cc, cb, box_R, box_p,
+    box_h, work,
+) -> tuple[float, float]:  # fmt: skip
     """The lower bounds for one configuration qn (6,): (over the pairs of moving covers, over
     the pairs of a moving cover and a fixed box); ``CollisionScreen.lower_bound`` is the
     smaller."""
@@ -323,9 +294,9 @@ def _bound_one(
             R[r, c] = R_TK[r, c]
     for i in range(6):
         for r in range(3):
-            p[r] += R[r, 0] * _OFFSETS[i, 0] + R[r, 1] * _OFFSETS[i, 1] + R[r, 2] * _OFFSETS[i, 2]
+            p[r] += R[r, 0] * offsets[i, 0] + R[r, 1] * offsets[i, 1] + R[r, 2] * offsets[i, 2]
         co, si = math.cos(qn[i]), math.sin(qn[i])
-        ax = _AXIS[i]
+        ax = axis[i]
         for r in range(3):
             c0, c1, c2 = R[r, 0], R[r, 1], R[r, 2]
             if ax == 0:  # rotation about -z: columns 0, 1 mix
@@ -412,20 +383,21 @@ def _work(m: int) -> tuple:
 
 @njit(cache=True)
 def _lower_bounds(
-    q, R_TK, p_TK, cap_a, cap_b, cap_r, cap_body, cap_k, cc, cb, box_R, box_p, box_h, work, out
-):
+    q, R_TK, p_TK, offsets, axis, cap_a, cap_b, cap_r, cap_body, cap_k, cc, cb, box_R, box_p,
+    box_h, work, out,
+):  # fmt: skip
     for n in range(q.shape[0]):
         d_self, d_fixed = _bound_one(
-            q[n], R_TK, p_TK, cap_a, cap_b, cap_r, cap_body, cap_k, cc, cb, box_R, box_p, box_h,
-            work,
+            q[n], R_TK, p_TK, offsets, axis, cap_a, cap_b, cap_r, cap_body, cap_k, cc, cb, box_R,
+            box_p, box_h, work,
         )  # fmt: skip
         out[n] = min(d_self, d_fixed)
 
 
 @njit(cache=True)
 def _suspects_along(
-    q, R_TK, p_TK, cap_a, cap_b, cap_r, cap_body, cap_k, cc, cb, box_R, box_p, box_h, work,
-    reach, suspect,
+    q, R_TK, p_TK, offsets, axis, cap_a, cap_b, cap_r, cap_body, cap_k, cc, cb, box_R, box_p,
+    box_h, work, reach, suspect,
 ):  # fmt: skip
     """Conservative advancement along a sequence of configurations. After sample n, with
     clearances d_self (moving pairs) and d_fixed (against the fixed boxes) both positive, no
@@ -436,8 +408,8 @@ def _suspects_along(
     total = q.shape[0]
     while n < total:
         d_self, d_fixed = _bound_one(
-            q[n], R_TK, p_TK, cap_a, cap_b, cap_r, cap_body, cap_k, cc, cb, box_R, box_p, box_h,
-            work,
+            q[n], R_TK, p_TK, offsets, axis, cap_a, cap_b, cap_r, cap_body, cap_k, cc, cb, box_R,
+            box_p, box_h, work,
         )  # fmt: skip
         if not (d_self > 0.0 and d_fixed > 0.0):
             suspect[n] = True

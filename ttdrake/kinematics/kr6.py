@@ -17,6 +17,9 @@ the racket frame (``racket_centre`` of models/racket.sdf: the blade centre, x_R 
 
 from __future__ import annotations
 
+import re
+from pathlib import Path
+
 import numpy as np
 
 NUM_JOINTS = 6
@@ -87,21 +90,55 @@ def axis_angle_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
     )
 
 
-def joint_chain(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The chain of the joint table at joint angles ``q`` (rad): (p_KJ (6, 3), the origin of
-    joint i's frame in K for i = 1..6 with A6's the flange origin, m; R_K6, the flange's
-    orientation)."""
+def link_frames(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The frames of link_1 .. link_6 at joint angles ``q`` (rad), chained from the joint table:
+    their origins p_Ki (6, 3), m, and orientations R_Ki (6, 3, 3), in the base frame K."""
     q = np.asarray(q, dtype=float)
     if q.shape != (NUM_JOINTS,):
         raise ValueError(f"expected {NUM_JOINTS} joint angles, got shape {q.shape}")
     R = np.eye(3)
     p = np.zeros(3)
     origins = np.empty((NUM_JOINTS, 3))
+    rotations = np.empty((NUM_JOINTS, 3, 3))
     for i in range(NUM_JOINTS):
         p = p + R @ JOINT_ORIGINS[i]
         origins[i] = p
         R = R @ axis_angle_matrix(JOINT_AXES[i], q[i])
-    return origins, R
+        rotations[i] = R
+    return origins, rotations
+
+
+def joint_chain(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The chain of the joint table at joint angles ``q`` (rad): (p_KJ (6, 3), the origin of
+    joint i's frame in K for i = 1..6 with A6's the flange origin, m; R_K6, the flange's
+    orientation)."""
+    origins, rotations = link_frames(q)
+    return origins, rotations[-1]
+
+
+def urdf_text(path: str | Path) -> str:
+    """The URDF at ``path`` (models/kr6r900sixx.urdf) with each joint_aN's origin, axis and
+    position and speed limits written from this module as it is now: the MultibodyPlant that
+    ``ttdrake.kinematics.robot`` loads is built from this description, whatever the file says
+    (tests/kinematics/test_kr6_description.py keeps the file equal to it for other tools)."""
+    text = Path(path).read_text()
+
+    def joint(match: re.Match) -> str:
+        i = int(match.group(1)) - 1
+        body = match.group(2)
+        xyz = " ".join(repr(float(v)) for v in JOINT_ORIGINS[i])
+        axis = " ".join(repr(float(v)) for v in JOINT_AXES[i])
+        body = re.sub(r'<origin xyz="[^"]*"', f'<origin xyz="{xyz}"', body)
+        body = re.sub(r'<axis xyz="[^"]*"', f'<axis xyz="{axis}"', body)
+        body = re.sub(r'lower="[^"]*"', f'lower="{float(Q_MIN[i])!r}"', body)
+        body = re.sub(r'upper="[^"]*"', f'upper="{float(Q_MAX[i])!r}"', body)
+        body = re.sub(r'velocity="[^"]*"', f'velocity="{float(QD_MAX[i])!r}"', body)
+        return f'<joint name="joint_a{i + 1}"{body}</joint>'
+
+    text, n = re.subn(r'<joint name="joint_a(\d)"(.*?)</joint>', joint, text, flags=re.S)
+    if n != NUM_JOINTS:
+        raise ValueError(f"{path}: expected {NUM_JOINTS} joints joint_a1..a6, found {n}")
+    return text
 
 
 __all__ = [
@@ -117,5 +154,7 @@ __all__ = [
     "R_6R",
     "axis_angle_matrix",
     "joint_chain",
+    "link_frames",
     "p_6R",
+    "urdf_text",
 ]

@@ -101,6 +101,7 @@ from ttdrake.kinematics.kr6 import (  # noqa: F401 (re-exported: the one KR6 des
     R_6R,
     RACKET_PITCH,
     p_6R,
+    urdf_text,
 )
 from ttdrake.models import model_path
 from ttdrake.physics.table import TABLE_HEIGHT
@@ -228,7 +229,8 @@ def add_robot_model(
     and the stroke recordings all build theirs with it."""
     X_TK = _CELL_X_TK if X_TK is None else X_TK
     parser = Parser(plant)
-    (robot,) = parser.AddModels(str(model_path("kr6r900sixx.urdf")))
+    # the arm's joints from the one description (kinematics/kr6.py), the rest from the file
+    (robot,) = parser.AddModelsFromString(urdf_text(model_path("kr6r900sixx.urdf")), "urdf")
     (racket,) = parser.AddModels(str(model_path("racket.sdf")))
     plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("base_link", robot), X_TK)
     _add_pedestal(plant, X_TK)
