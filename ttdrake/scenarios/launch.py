@@ -59,18 +59,23 @@ def uniform(rng: np.random.Generator, interval: Interval, n: int) -> np.ndarray:
 class LaunchScenario(ABC):
     """Base of the simulated scenarios: subclasses say how to launch and where the goal is.
 
-    ``config`` is the scenario's distribution (a dataclass with a ``window``), ``physics`` the
-    world's flight and bounce model (None: ``PhysicsConfig()``, the paper's bounces): the
-    physics belongs to the world, not to the distribution.
+    ``config`` is the scenario's distribution (a ``config_type`` with a ``window``; None: its
+    default), ``name`` its scenario name (None: ``default_name``), ``physics`` the world's flight
+    and bounce model (None: ``PhysicsConfig()``, the paper's bounces): the physics belongs to the
+    world, not to the distribution.
     """
 
     max_rounds: int = 50  # redraw rounds before giving up (an acceptance rate near zero)
+    config_type: type  # the distribution's config dataclass
+    default_name: str  # the scenario name when none is given
 
-    def __init__(self, config: Any, name: str, physics: PhysicsConfig | None = None) -> None:
-        self.config = config
-        self.name = name
+    def __init__(
+        self, config: Any = None, name: str | None = None, physics: PhysicsConfig | None = None
+    ) -> None:
+        self.config = config if config is not None else self.config_type()
+        self.name = name if name is not None else self.default_name
         self.physics = physics if physics is not None else PhysicsConfig()
-        self.window: HitWindow = config.window
+        self.window: HitWindow = self.config.window
 
     @abstractmethod
     def draw_launch(

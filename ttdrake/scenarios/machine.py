@@ -22,7 +22,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ttdrake.physics.config import PhysicsConfig
 from ttdrake.scenarios.base import OneGoal
 from ttdrake.scenarios.launch import LaunchScenario, check_point
 from ttdrake.scenarios.legality import HitWindow
@@ -76,13 +75,8 @@ def oscillating_config() -> MachineConfig:
 class BallMachine(LaunchScenario):
     """Incoming balls from a ball machine (one bounce, on the robot's half)."""
 
-    def __init__(
-        self,
-        config: MachineConfig | None = None,
-        name: str = "machine_fixed",
-        physics: PhysicsConfig | None = None,
-    ) -> None:
-        super().__init__(config or MachineConfig(), name, physics)
+    config_type = MachineConfig
+    default_name = "machine_fixed"
 
     def aim(self, episode: np.ndarray) -> np.ndarray:
         """The aimed y_T (m) for the episode indices: a triangle wave of amplitude ``sweep``."""

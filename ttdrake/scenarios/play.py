@@ -29,7 +29,6 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from ttdrake.physics.config import PhysicsConfig
 from ttdrake.scenarios.base import cycled_goals
 from ttdrake.scenarios.launch import (
     Interval,
@@ -122,13 +121,8 @@ def x_play_config() -> PlayConfig:
 class ServeAndPlay(LaunchScenario):
     """Rallies: a backhand serve every ``serve_every`` episodes, drives in between."""
 
-    def __init__(
-        self,
-        config: PlayConfig | None = None,
-        name: str = "serve_i_play",
-        physics: PhysicsConfig | None = None,
-    ) -> None:
-        super().__init__(config or PlayConfig(), name, physics)
+    config_type = PlayConfig
+    default_name = "serve_i_play"
 
     def is_serve(self, episode: np.ndarray) -> np.ndarray:
         """True for the episodes (indices) that open a rally with a serve."""

@@ -24,7 +24,6 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from ttdrake.physics.config import PhysicsConfig
 from ttdrake.scenarios.base import OneGoal
 from ttdrake.scenarios.launch import (
     Interval,
@@ -75,13 +74,8 @@ class ServeConfig(OneGoal):
 class BackhandServe(LaunchScenario):
     """Incoming balls from the opponent's backhand serve (two bounces: server's half, robot's)."""
 
-    def __init__(
-        self,
-        config: ServeConfig | None = None,
-        name: str = "serve",
-        physics: PhysicsConfig | None = None,
-    ) -> None:
-        super().__init__(config or ServeConfig(), name, physics)
+    config_type = ServeConfig
+    default_name = "serve"
 
     def draw_launch(
         self, rng: np.random.Generator, episode: np.ndarray
