@@ -96,7 +96,14 @@ def step_with_bounce(
 
     Whether the crossing is on the table is decided at the located contact point, as the physics
     engine does: the step's end point has moved on by up to the horizontal speed times dt (3 cm
-    at 5 m/s and 150 fps, 20 cm at 25 fps), off the table for a ball landing near a line."""
+    at 5 m/s and 150 fps, 20 cm at 25 fps), off the table for a ball landing near a line. A step
+    that starts in contact (0 < z < r over the table, moving down) bounces at its start."""
+    if 0.0 < p[2] < BALL_RADIUS and v[2] < 0.0 and on_table(p[0], p[1]):
+        v_out, w_out = table_bounce(np.array(v, dtype=float), np.array(w, dtype=float), model)
+        vb = (float(v_out[0]), float(v_out[1]), float(v_out[2]))
+        wb = (float(w_out[0]), float(w_out[1]), float(w_out[2]))
+        p2, v2 = rk4(p, vb, wb, dt, prm)
+        return p2, v2, wb, 0.0
     p1, v1 = rk4(p, v, w, dt, prm)
     if not (p1[2] < BALL_RADIUS <= p[2] and v1[2] < 0.0):
         return p1, v1, w, None

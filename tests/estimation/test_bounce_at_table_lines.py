@@ -175,3 +175,27 @@ def test_search_window_follows_the_bounce_at_the_robot_end_line():
     assert kn.roi_windows(np.r_[p, v], SPIN.copy(), P, dt, MODEL, camera_rows(rig), widths, out)
     for c, cam in enumerate(rig.cameras):
         np.testing.assert_allclose(out[c, :2], cam.project(s_ref[:3]), atol=1e-3)
+
+
+@pytest.mark.parametrize("x", [1.0, -0.05])  # over the table; just beyond the robot's end line
+def test_an_estimate_just_below_the_ball_radius_bounces_over_the_table_only(x):
+    """A measurement update can leave the estimate's centre just below z = r before a bounce;
+    the next step must bounce at once (it flew through the table: a dropped track about once
+    per 30 noisy flights), but not beside the table, where the ball falls past the edge."""
+    dt = 1.0 / 150.0
+    p, v = np.array([x, 0.2, BALL_RADIUS - 1e-3]), np.array([-SPEED, 0.0, V_DOWN])
+    over = x > 0.0
+    out = np.empty(9)
+    tau = kn.step_with_bounce(*p, *v, *SPIN, dt, MODEL, out)
+    assert (tau == 0.0) == over and (out[5] > 0.0) == over
+    p_ref, v_ref, w_ref, tau_ref = rf.step_with_bounce(p, v, SPIN, dt, PARAMS, REALISTIC)
+    assert (tau_ref == 0.0) == over
+    np.testing.assert_allclose(out, np.r_[p_ref, v_ref, w_ref], rtol=0, atol=1e-12)
+    ekf = BallEKF(PARAMS, REALISTIC)
+    ekf.initialize(0.0, p, v, np.eye(3) * 1e-6)
+    ekf.w = SPIN.copy()
+    assert ekf.predict(dt) == over and (ekf.x[2] > p[2]) == over
+    if over:  # it reaches the hitting plane above the table, as a bounced ball does
+        for predict in (predict_hit, predict_hit_reference):
+            hp = predict(0.0, np.r_[p, v], np.eye(6) * 1e-6, SPIN, PARAMS, REALISTIC)
+            assert hp.valid and hp.p_TB[2] > BALL_RADIUS

@@ -246,9 +246,12 @@ def test_position_nees_with_detector_noise_and_spin_unknown():
 
 
 def test_position_nees_on_recorded_flights(rallies_path):
+    """On recorded flights the old noise fails the same check after the bounce: more than the
+    2.5 % of frames beyond the 99 % quantile that ``_check_nees`` allows (2.7 %, against 0.4 %
+    with the new; 3 % or more before an estimate just below the ball radius bounced at once)."""
     flights = recorded_flights(str(rallies_path), 30, seed=5)
     _check_nees(run_all(flights, NEW, DETECTOR_SIGMA_PX, seed=6))
-    assert _post_bounce_tail(run_all(flights, OLD, DETECTOR_SIGMA_PX, seed=6)) > 0.03
+    assert _post_bounce_tail(run_all(flights, OLD, DETECTOR_SIGMA_PX, seed=6)) > 0.025
 
 
 def test_position_nees_with_detector_noise_and_spin_fit():

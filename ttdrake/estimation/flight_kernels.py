@@ -19,9 +19,9 @@ Parameters travel as one float vector (layout ``K_*``, built by :func:`model_vec
 
 The kernels of ``ekf_kernels``, ``hit_kernels`` and ``camera_kernels`` call these, and every kernel
 reads the ``K_*`` layout. numba's cache (``cache=True``) notices a change only in the file that
-defines a kernel, not in a file it calls into: after editing this module or the engine's
-``rk4`` / ``impact_law``, delete the cached compilations (``ttdrake/estimation/__pycache__/*.nbi``,
-``*.nbc``, and the same under ``ttdrake/physics/``) so those are compiled anew.
+defines a kernel, not in a file it calls into; ``ttdrake`` therefore keys the cache folder on the
+sources of every kernel module (``ttdrake.NUMBA_SOURCES``), so an edit here or in the engine's
+``rk4`` / ``impact_law`` compiles every caller anew.
 """
 
 from __future__ import annotations
@@ -72,8 +72,18 @@ def step_with_bounce(px, py, pz, vx, vy, vz, wx, wy, wz, dt, m, out):
     and applied as a velocity and spin reset (``step_with_bounce`` of
     tests/estimation/reference_flight.py on floats); out (9,) gets (p, v, w). Returns the
     contact time from the step's start, or -1.0 without a contact. Whether the crossing of
-    z = r is on the table is decided at the located contact point, not at the step's end."""
+    z = r is on the table is decided at the located contact point, not at the step's end.
+
+    A step that starts in contact (centre between the surface and z = r over the table, moving
+    down: an estimate a measurement update left just below r) bounces at its start; otherwise
+    the ball would fly through the table."""
     r = m[K_R]
+    if 0.0 < pz < r and vz < 0.0 and 0.0 <= px <= m[K_TL] and abs(py) <= 0.5 * m[K_TW]:
+        b = table_bounce(vx, vy, vz, wx, wy, wz, m)
+        q = rk4(px, py, pz, b[0], b[1], b[2], b[3], b[4], b[5], dt, m)
+        out[0], out[1], out[2], out[3], out[4], out[5] = q
+        out[6], out[7], out[8] = b[3], b[4], b[5]
+        return 0.0
     q = rk4(px, py, pz, vx, vy, vz, wx, wy, wz, dt, m)
     if not (q[2] < r <= pz and q[5] < 0.0):
         out[0], out[1], out[2], out[3], out[4], out[5] = q
