@@ -37,16 +37,35 @@ def learn_serve(config: AprgConfig, seed: int) -> np.ndarray:
     return np.asarray(hist.goal_error)
 
 
-def test_aprg_with_the_paper_critic_learns_the_noise_free_serve():
+# The two 200-ball runs below, (agent config, ball seed). Each is deterministic for its seeds on
+# one torch thread, so they run side by side in two processes (one per core) the first time
+# either test asks; the suite spends one run's time on both.
+SERVE_RUNS = {
+    "paper_critic": (AprgConfig(seed=0), 1000),
+    "model_prior": (AprgConfig(seed=3, critic_prior=True), 11),
+}
+
+
+@pytest.fixture(scope="module")
+def serve_runs() -> dict[str, np.ndarray]:
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = {k: pool.submit(learn_serve, *run) for k, run in SERVE_RUNS.items()}
+        return {k: f.result() for k, f in futures.items()}
+
+
+def test_aprg_with_the_paper_critic_learns_the_noise_free_serve(serve_runs):
     # The bar: below 60 mm mean goal error over episodes 151-200 for a fixed seed.
-    err = learn_serve(AprgConfig(seed=0), seed=1000)
+    err = serve_runs["paper_critic"]
     assert err[150:].mean() < 0.060, err[150:].mean()
     assert err[150:].mean() < 0.2 * err[:30].mean()  # far better than the warm-up
 
 
-def test_aprg_with_the_model_prior_critic_is_accurate():
+def test_aprg_with_the_model_prior_critic_is_accurate(serve_runs):
     # The model-driven critic (drag-free elastic-return features): well under 20 mm.
-    err = learn_serve(AprgConfig(seed=3, critic_prior=True), seed=11)
+    err = serve_runs["model_prior"]
     assert err[150:].mean() < 0.020, err[150:].mean()
 
 
