@@ -27,7 +27,7 @@ from ttdrake.kinematics.kr6 import JOINT_ORIGINS
 class Lengths(NamedTuple):
     """The closed form's lengths (m) and the forearm's offset angle (rad), read from the one
     joint table (``ttdrake.kinematics.kr6.JOINT_ORIGINS``) when a function is called, so a changed
-    table reaches the closed form (tests/physics/test_single_source.py)."""
+    table reaches the closed form (tests/kinematics/test_kr6_single_source.py)."""
 
     a1_z: float  # 0.400: A2 axis above the base
     a2_x: float  # 0.025: A2 axis in front of the A1 axis
@@ -78,9 +78,10 @@ def rot_z(t: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def wrist_centre(q: np.ndarray) -> np.ndarray:
-    """p_KW, the wrist centre in the base frame (m) at joint angles q (rad)."""
-    L = lengths()
+def wrist_centre(q: np.ndarray, L: Lengths | None = None) -> np.ndarray:
+    """p_KW, the wrist centre in the base frame (m) at joint angles q (rad); ``L``: the lengths
+    when the caller has them (None: read now)."""
+    L = lengths() if L is None else L
     R1 = rot_z(-q[0])
     return R1 @ (
         np.array([L.a2_x, 0.0, L.a1_z])
@@ -92,7 +93,8 @@ def wrist_centre(q: np.ndarray) -> np.ndarray:
 def flange_pose(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(R_K6, p_K6): the A6 flange's orientation and position in the base frame."""
     R_K6 = rot_z(-q[0]) @ rot_y(q[1] + q[2]) @ rot_x(-q[3]) @ rot_y(q[4]) @ rot_x(-q[5])
-    return R_K6, wrist_centre(q) + lengths().flange * R_K6[:, 0]
+    L = lengths()
+    return R_K6, wrist_centre(q, L) + L.flange * R_K6[:, 0]
 
 
 def inverse_flange(R_K6: np.ndarray, p_K6: np.ndarray) -> list[list[float]]:
