@@ -112,11 +112,16 @@ def summarise(results: Sequence[EpisodeResult], window: int = WINDOW) -> dict:
 
 
 def progress_line(
-    results: Sequence[EpisodeResult], episodes: int, elapsed_s: float, warmup: int | None = None
+    results: Sequence[EpisodeResult],
+    episodes: int,
+    elapsed_s: float,
+    warmup: int | None = None,
+    recover: bool = False,
 ) -> str:
     """One line about the ball just played and the last RUNNING_MEAN balls; with the agent's
     ``warmup``, the collapse warning of ``ttdrake learn`` (``ttdrake.learning.loop.collapsed``)
-    where, after the warm-up, fewer than half of the last 10 balls were returned."""
+    where, after the warm-up, fewer than half of the last 10 balls were returned, saying that
+    the agent recovers (``ttdrake.learning.recovery``) with its ``recover``."""
 
     r, last = results[-1], list(results)[-RUNNING_MEAN:]
     done = len(results)
@@ -130,6 +135,7 @@ def progress_line(
         f"{100 * np.mean([x.accepted for x in last]):3.0f}% | {elapsed_s:6.1f} s"
     ) + (
         "  <- few returned: stuck or still learning"
+        + ("; recovering: exploring around the returned actions" if recover else "")
         if warmup is not None and collapsed([x.returned for x in results], warmup)
         else ""
     )

@@ -19,6 +19,8 @@ def test_warns_only_after_the_warm_up_and_below_half_returned():
     # the seed-106 lock-up: everything returned in the warm-up, nothing after it
     stuck = _history([True] * warmup + [False] * 10)
     assert "only 0% returned" in collapse_warning(stuck, warmup)
+    assert "recovering" not in collapse_warning(stuck, warmup)
+    assert "recovering" in collapse_warning(stuck, warmup, recover=True)  # the agent's default
     assert collapse_warning(_history([True] * warmup + [False] * 9), warmup) == ""  # too early
     assert collapse_warning(_history([False] * 40), 40) == ""  # still in the warm-up
     half = _history([True] * warmup + [True, False] * 5)
@@ -47,5 +49,6 @@ def test_the_episode_log_and_the_simulate_line_carry_the_signal(tmp_path):
     good = SimpleNamespace(returned=True, hit=True, goal_error=0.01, accepted=True)
     stuck = [good] * 5 + [ball] * 10
     assert "stuck or still learning" in progress_line(stuck, 20, 1.0, warmup=5)
+    assert "recovering" in progress_line(stuck, 20, 1.0, warmup=5, recover=True)
     assert "stuck" not in progress_line(stuck, 20, 1.0)  # no warm-up given: no verdict
     assert "stuck" not in progress_line([good] * 15, 20, 1.0, warmup=5)

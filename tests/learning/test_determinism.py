@@ -95,3 +95,19 @@ def test_an_agent_restored_from_its_state_continues_bit_for_bit(tmp_path):
         assert torch.equal(value, copy.actor.state_dict()[name])
     with pytest.raises(ValueError, match="another config"):
         AprgAgent(AprgConfig(seed=3)).load_state_dict(agent.state_dict())
+
+
+def test_a_state_dict_is_a_snapshot_that_later_training_leaves_alone():
+    """Two agents restored from one in-memory state_dict, the first trained on before the second
+    is made, play the same balls: torch's optimisers adopt the moment tensors they load and
+    update them in place, so a state_dict that handed out live tensors changed under the first
+    one's training (two restores then parted, found while testing the recovery)."""
+    problem = make_problem(EnvConfig(scenario="serve"))
+    agent = AprgAgent(AprgConfig(seed=2, warmup=4, critic_steps=6, actor_steps=3))
+    run_learning(problem, agent, 6, 3)
+    state = agent.state_dict()
+    first = AprgAgent.from_state_dict(state)
+    a = [play_episode(problem, first, 3, i) for i in range(6, 9)]
+    run_learning(problem, agent, 9, 4)  # the original trains on too
+    second = AprgAgent.from_state_dict(state)
+    assert [play_episode(problem, second, 3, i) for i in range(6, 9)] == a

@@ -1,6 +1,7 @@
-"""The lock-up of the learning issue and its fix: a saturated actor at a corner of the action
+"""The lock-up of the learning issue and its fixes: a saturated actor at a corner of the action
 box, a post-optimisation that climbs into the critic's false optimum there, and the extra
-starts from the stored actions the critic rates best."""
+starts from the stored actions the critic rates best; and the agent's recovery from a collapse
+it notices itself (ttdrake.learning.recovery)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import torch
 from ttdrake.learning.aprg import AprgAgent, AprgConfig
 from ttdrake.learning.env import EnvConfig, make_problem
 from ttdrake.learning.problem import action_to_normalised
+from ttdrake.learning.recovery import returned_from_params
 
 
 @pytest.fixture(scope="module")
@@ -20,14 +22,7 @@ def trained():
     """An agent after 40 serve balls (paper world), and the problem it learnt on."""
     problem = make_problem(EnvConfig(scenario="serve", bounce="paper", noise="none"))
     agent = AprgAgent(AprgConfig(critic_prior=True, seed=3, critic_steps=40, actor_steps=10))
-    for i in range(40):
-        ep = problem.sample(np.random.default_rng((3, i)), 1, start_index=i)
-        action = agent.act(ep.observed_state[0], ep.goal[0])
-        res = problem.execute(ep, action_to_normalised(action)[None], np.random.default_rng(i))
-        agent.observe(
-            ep.observed_state[0], ep.goal[0], res.executed_action[0], res.reward_params[0]
-        )
-        agent.train()
+    _learn_on(agent, problem, 0, 40)
     return agent, problem
 
 
@@ -80,3 +75,44 @@ def test_starts_change_nothing_where_the_actor_is_best(trained):
     assert np.all(same | (cost_multi <= cost_alone + 0.01)), (cost_alone, cost_multi)
     single = agent.act(ep.observed_state[0], ep.goal[0], explore=False)
     np.testing.assert_allclose(single, multi[0], atol=1e-6)
+
+
+def _learn_on(agent: AprgAgent, problem, first: int, balls: int) -> list[bool]:
+    """Play and learn ``balls`` balls from ball ``first`` on; their returned flags."""
+    flags = []
+    for i in range(first, first + balls):
+        ep = problem.sample(np.random.default_rng((3, i)), 1, start_index=i)
+        action = agent.act(ep.observed_state[0], ep.goal[0])
+        res = problem.execute(ep, action_to_normalised(action)[None], np.random.default_rng(i))
+        agent.observe(
+            ep.observed_state[0], ep.goal[0], res.executed_action[0], res.reward_params[0]
+        )
+        agent.train()
+        flags.append(bool(res.returned[0]))
+        # the agent reads "returned" from the landing it stored, as the physics decides it
+        assert returned_from_params(res.reward_params[0]) == res.returned[0]
+    return flags
+
+
+@pytest.mark.parametrize("recover", [False, True])
+def test_the_agent_recovers_from_a_collapse_it_notices(trained, recover):
+    """PRG (no post-optimisation) with the lock-up's saturated actor misses every ball for
+    good: training cannot move a tanh at 20. With the recovery (the default), the misses raise
+    the agent's collapse signal, it explores around its returned actions and redraws its actor,
+    and within a few balls it returns them again, greedily too."""
+    agent, problem = trained
+    prg = AprgAgent.from_state_dict(agent.state_dict())
+    prg.config = dataclasses.replace(prg.config, post_opt_steps=0, recover=recover)
+    assert AprgConfig().recover
+    _saturate(prg)
+    flags = _learn_on(prg, problem, 40, 30)
+    action, res = _outcome(prg, problem, 5)
+    if not recover:
+        assert not any(flags) and prg.recovering
+        assert not res.returned.any() and np.mean(res.goal_error) > 1.0
+        return
+    assert not any(flags[:5])  # the misses before the signal rises (5 of the last 10 ...)
+    assert np.mean(flags[-20:]) >= 0.9, flags
+    assert not prg.recovering
+    assert res.returned.all() and np.mean(res.goal_error) < 0.1, res.goal_error
+    assert float(prg.actor[-2].bias.detach().abs().max()) < 5.0  # the saturated actor was redrawn

@@ -59,16 +59,18 @@ def learn_scenario(args: argparse.Namespace):
     return scenario
 
 
-def collapse_warning(hist, warmup: int) -> str:
+def collapse_warning(hist, warmup: int, recover: bool = False) -> str:
     """A warning for the progress line when, after the warm-up, fewer than half of the last
     COLLAPSE_WINDOW balls were returned (``ttdrake.learning.loop.collapsed``; the episode log's
-    ``collapsed`` field), else ""."""
+    ``collapsed`` field), else ""; with ``recover`` (the agent's ``AprgConfig.recover``), it
+    says that the next ball explores around the returned actions (``ttdrake.learning.recovery``)."""
     from ttdrake.learning.loop import COLLAPSE_WINDOW, collapsed
 
     if not collapsed(hist.returned, warmup):
         return ""
     rate = hist.last(COLLAPSE_WINDOW)["return_rate"]
-    return f"  <- only {100 * rate:.0f}% returned: stuck or still learning"
+    then = "; recovering: exploring around the returned actions" if recover else ""
+    return f"  <- only {100 * rate:.0f}% returned: stuck or still learning{then}"
 
 
 def plot_history(hist, path: Path, title: str) -> None:
@@ -141,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
                 f"  ball {i + 1:4d}: mean goal error (last 10) "
                 f"{1000 * last['mean_goal_error']:7.1f} mm, "
                 f"returned {100 * last['return_rate']:3.0f}%"
-                f"  [{hist.seconds:5.1f} s]{collapse_warning(hist, config.warmup)}",
+                f"  [{hist.seconds:5.1f} s]{collapse_warning(hist, config.warmup, config.recover)}",
                 flush=True,
             )
 

@@ -230,11 +230,11 @@ def run(args: argparse.Namespace) -> int:
         live = "" if args.meshcat else " (Meshcat serves the recording only; --meshcat: live)"
         print(f"recording balls {balls} into {record_path}{live}", flush=True)
     t0 = time.perf_counter()
-    warmup = scenario.learning.agent.warmup
+    warmup, recover = scenario.learning.agent.warmup, scenario.learning.agent.recover
 
     def progress(result, results) -> None:
         if len(results) % args.every == 0 or len(results) == episodes:
-            line = progress_line(results, episodes, time.perf_counter() - t0, warmup)
+            line = progress_line(results, episodes, time.perf_counter() - t0, warmup, recover)
             print(line, flush=True)
 
     sim = run_simulation(

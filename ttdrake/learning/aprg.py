@@ -10,12 +10,11 @@
 - APRG post-optimises each chosen action by gradient ascent on R(Q(s, a), g) w.r.t. a, starting
   from mu(s, g); PRG (post_opt_steps = 0) uses mu(s, g) as it is. We also start it from the
   ``post_opt_starts`` stored actions the critic rates best for this (s, g) and keep the best
-  end point. Why (the learning issue's lock-up): right after the warm-up the actor can
-  saturate at a corner of the action box (tanh pre-activations of 7-9: no gradient to leave),
-  and the critic's reward there can rise towards the corner (balls hit down into the robot's
-  own half "land" near the net whatever beta), so an ascent from mu(s, g) alone climbs into
-  that false optimum and stays, although the critic knows actions that return the ball.
+  end point: an ascent from a saturated mu(s, g) alone can climb into a false optimum of the
+  critic and stay (the learning issue's lock-up; ``ttdrake.learning.recovery`` tells it).
 - Warm-up: the first ``warmup`` episodes use a pretested action plus Gaussian noise.
+- Recovery (``ttdrake.learning.recovery``): while fewer than half of the last 10 balls return,
+  the agent explores around its returned actions, and it redraws its actor when that begins.
 
 Determinism (``ttdrake.learning.determinism``): each episode's draws (warm-up and exploration
 noise, minibatches, goal jitter) come from generators seeded by (seed, episode, stream), the
@@ -31,6 +30,7 @@ actions normalised to [-1, 1]^3.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import functools
 from dataclasses import dataclass, field
@@ -54,6 +54,13 @@ from ttdrake.learning.problem import (
     action_to_physical,
     scale_goal,
     scale_state,
+)
+from ttdrake.learning.recovery import (
+    collapse_began,
+    collapsed,
+    explore_around_returned,
+    reinitialise,
+    returned_from_params,
 )
 from ttdrake.learning.reward import HEIGHT_WEIGHT
 from ttdrake.learning.run_log import write_atomic
@@ -103,6 +110,12 @@ class AprgConfig:
     # Extra starts of the post-optimisation: the stored actions with the best predicted reward
     # for this (s, g), among the last POST_OPT_POOL stored (0: from mu(s, g) only, the paper's).
     post_opt_starts: int = 3
+    # Recovery (ttdrake.learning.recovery): while the agent's own collapse signal is up (fewer
+    # than half of the last 10 balls returned after the warm-up), an exploring act() explores
+    # around the stored action that returned and that the critic rates best, with this std
+    # (normalised units), instead of trusting the actor and the post-optimisation.
+    recover: bool = True
+    recovery_std: float = 0.1
     goal_jitter: float = 0.1  # m, std of extra goals around the stored ones for the actor
     seed: int = 0  # seeds the networks' initialisation and every draw of the agent
 
@@ -120,8 +133,10 @@ class AprgConfig:
         for name in ints:
             if int(getattr(self, name)) < (0 if name in ("warmup", "actor_steps") else 1):
                 raise ValueError(f"AprgConfig.{name} must be positive, got {getattr(self, name)}")
-        if self.post_opt_steps < 0 or self.post_opt_starts < 0:
-            raise ValueError("AprgConfig.post_opt_steps and post_opt_starts must be >= 0")
+        if self.post_opt_steps < 0 or self.post_opt_starts < 0 or not self.recovery_std >= 0.0:
+            raise ValueError(
+                "AprgConfig.post_opt_steps, post_opt_starts and recovery_std must be >= 0"
+            )
         for name in ("critic_lr", "actor_lr", "post_opt_lr", "post_opt_radius"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"AprgConfig.{name} must be > 0")
@@ -307,12 +322,26 @@ class AprgAgent:
         rng = self.rng(ACT_STREAM) if rng is None else rng
         if explore and self.warming_up:
             a = np.asarray(c.warmup_action) + rng.normal(0.0, c.warmup_std, (len(s), 3))
+        elif explore and c.recover and self.recovering:
+            a = explore_around_returned(self, s, g, rng)
         else:
             a = self.policy_action(s, g)
             if explore and c.explore_std > 0.0:
                 a = a + rng.normal(0.0, c.explore_std, a.shape)
         phys = action_to_physical(np.clip(a, -1.0, 1.0))
         return phys[0] if np.ndim(hit_state) == 1 else phys
+
+    @property
+    def recovering(self) -> bool:
+        """Whether the agent's own collapse signal is up: ``recovery.collapsed`` on the stored
+        balls, each returned where its stored landing point is on the opponent's half."""
+        return collapsed(self.stored_returned(), self.config.warmup)
+
+    def stored_returned(self, last: int | None = None) -> np.ndarray:
+        """Whether each of the last stored balls (all: None) was returned, read from its stored
+        landing point (``recovery.returned_from_params``)."""
+        n = len(self.buffer) if last is None else last
+        return returned_from_params(self.buffer.latest("params", n) * PARAM_SCALE + PARAM_CENTRE)
 
     @one_torch_thread
     def policy_action(self, hit_state: np.ndarray, goal: np.ndarray) -> np.ndarray:
@@ -332,11 +361,7 @@ class AprgAgent:
         # Every state's ascent from mu(s, g) and from its k best-rated stored actions, batched.
         s, g, a0 = x[..., :9].reshape(-1, 9), g.reshape(-1, 2), a0.reshape(-1, 3)
         n, pool = len(s), self.buffer.tensors()["action"][-POST_OPT_POOL:]
-        with torch.no_grad():
-            rated = predicted_cost(
-                self._q(s.repeat_interleave(len(pool), 0), pool.repeat(n, 1)),
-                g.repeat_interleave(len(pool), 0),
-            ).reshape(n, len(pool))
+        rated = self.rate_actions(s, g, pool)
         best = pool[torch.topk(rated, k, dim=1, largest=False).indices]  # (n, k, 3)
         starts = torch.cat([a0.unsqueeze(1), best], 1).reshape(-1, 3)
         s, g = s.repeat_interleave(k + 1, 0), g.repeat_interleave(k + 1, 0)
@@ -396,6 +421,14 @@ class AprgAgent:
             better = cost(a) < best
         return torch.where(better.unsqueeze(-1), a, best_a).numpy().astype(float)
 
+    def rate_actions(self, s: torch.Tensor, g: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """The critic's cost -R of each of M actions (M, 3) for each of N scaled states and
+        goals: (N, M)."""
+        n, m = len(s), len(actions)
+        with torch.no_grad():
+            q = self._q(s.repeat_interleave(m, 0), actions.repeat(n, 1))
+            return predicted_cost(q, g.repeat_interleave(m, 0)).reshape(n, m)
+
     def _critic_input(self, s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
         if self.config.critic_prior:
             return torch.cat([s, a, prior_features(s, a)], -1)
@@ -441,6 +474,11 @@ class AprgAgent:
         data = self.buffer.tensors()
         n = len(self.buffer)
         critic_loss = actor_loss = float("nan")
+        if c.recover and collapse_began(
+            self.stored_returned(), c.warmup
+        ):  # see recovery's docstring
+            reinitialise(self.actor, int(self.rng(TRAIN_STREAM).integers(2**31)))
+            self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c.actor_lr, foreach=True)
         for _ in range(c.critic_steps):
             idx = self._batch(n)
             x = self._critic_input(data["state"][idx], data["action"][idx])
@@ -484,22 +522,28 @@ class AprgAgent:
     # ---- files --------------------------------------------------------------------------------
     def state_dict(self) -> dict:
         """Everything the agent's next step depends on: config, weights, optimiser states,
-        buffer, episodes seen and the generators' states (``load_state_dict`` restores it)."""
-        return {
-            "format": FILE_FORMAT,
-            "config": dataclasses.asdict(self.config),
-            "critic": self.critic.state_dict(),
-            "actor": self.actor.state_dict(),
-            "critic_opt": self.critic_opt.state_dict(),
-            "actor_opt": self.actor_opt.state_dict(),
-            "buffer": self.buffer.state_dict(),
-            "episodes_seen": self.episodes_seen,
-            "rngs": self._rngs.state_dict(),
-        }
+        buffer, episodes seen and the generators' states (``load_state_dict`` restores it).
+        A snapshot: a copy, so that training on afterwards (this agent's or an agent restored
+        from it: torch's optimisers adopt the moment tensors they load) leaves it unchanged."""
+        return copy.deepcopy(
+            {
+                "format": FILE_FORMAT,
+                "config": dataclasses.asdict(self.config),
+                "critic": self.critic.state_dict(),
+                "actor": self.actor.state_dict(),
+                "critic_opt": self.critic_opt.state_dict(),
+                "actor_opt": self.actor_opt.state_dict(),
+                "buffer": self.buffer.state_dict(),
+                "episodes_seen": self.episodes_seen,
+                "rngs": self._rngs.state_dict(),
+            }
+        )
 
     def load_state_dict(self, state: dict) -> None:
         """Restore a ``state_dict`` of an agent with this agent's config (ValueError otherwise):
-        the agent then continues bit for bit as the one it came from."""
+        the agent then continues bit for bit as the one it came from. ``state`` is copied:
+        training this agent leaves it unchanged."""
+        state = copy.deepcopy(state)
         if state.get("format") != FILE_FORMAT:
             raise ValueError(f"not a ttdrake APRG agent state ({FILE_FORMAT})")
         if AprgConfig(**state["config"]) != self.config:

@@ -42,6 +42,10 @@ class ReplayBuffer:
             }
         return self._tensors
 
+    def latest(self, name: str, k: int) -> np.ndarray:
+        """The last k rows of one field, float64 (a copy)."""
+        return self._data[name][len(self) - k :].copy()
+
     def arrays(self) -> dict[str, np.ndarray]:
         return {k: v.copy() for k, v in self._data.items()}
 

@@ -19,6 +19,11 @@ import numpy as np
 
 from ttdrake.learning.aprg import AprgAgent
 from ttdrake.learning.problem import OneStepProblem, action_to_normalised
+from ttdrake.learning.recovery import (  # noqa: F401 (re-exported: the loop's collapse signal)
+    COLLAPSE_RETURN_RATE,
+    COLLAPSE_WINDOW,
+    collapsed,
+)
 from ttdrake.learning.run_log import RunLog
 
 # The per-episode fields of History, in the order of an episode record.
@@ -37,19 +42,6 @@ EPISODE_FIELDS = (
 #: ``ttdrake learn`` draws its balls from (agent seed + this, episode): the balls and the
 #: agent's own draws come from different seeds
 BALL_SEED_OFFSET = 1000
-COLLAPSE_WINDOW = 10  #: balls over which the return rate is watched after the warm-up
-COLLAPSE_RETURN_RATE = 0.5  #: below this return rate a run is flagged as collapsed
-
-
-def collapsed(returned: list[bool], warmup: int) -> bool:
-    """Whether, after the warm-up, fewer than half of the last COLLAPSE_WINDOW balls were
-    returned (``returned``: one flag per ball so far). A stuck run looks like this (the
-    learning issue's lock-up returned none from ball 31 on); so does a run still learning a
-    hard world, which is why it is a warning, not a verdict. The agent's own remedy is always
-    on (the post-optimisation's extra starts from the stored actions the critic rates best)."""
-    if len(returned) < warmup + COLLAPSE_WINDOW:
-        return False
-    return float(np.mean(returned[-COLLAPSE_WINDOW:])) < COLLAPSE_RETURN_RATE
 
 
 @dataclass
