@@ -18,6 +18,7 @@ import math
 import numpy as np
 
 from ttdrake.physics.bounce import BounceModel, table_bounce
+from ttdrake.physics.engine import LOCATE_TOL
 from ttdrake.physics.flight import FlightParams
 from ttdrake.physics.table import BALL_RADIUS, TABLE_LENGTH, TABLE_WIDTH
 
@@ -87,12 +88,41 @@ def bounce_jacobian(v: np.ndarray, w: np.ndarray, model: BounceModel) -> np.ndar
     return J
 
 
+def locate_crossing(
+    p: Vec, v: Vec, w: Vec, dt: float, prm: FlightParams, g0: float, g1: float
+) -> tuple[float, Vec, Vec]:
+    """The engine's contact locator (``engine.locate_crossing``: Illinois regula falsi on the
+    RK4 map) for the plane z = BALL_RADIUS, on Python floats: (tau, p, v) at the crossing."""
+    a, fa, b, fb = 0.0, g0, dt, g1
+    side = 0
+    c, pc, vc = 0.0, p, v
+    for _ in range(60):
+        den = fb - fa
+        c = (a * fb - b * fa) / den if den != 0.0 else 0.5 * (a + b)
+        c = min(max(c, 0.0), dt)
+        pc, vc = rk4(p, v, w, c, prm)
+        fc = pc[2] - BALL_RADIUS
+        if abs(fc) < LOCATE_TOL or b - a < 1e-15:
+            break
+        if fc > 0.0:
+            a, fa = c, fc
+            if side == 1:
+                fb *= 0.5
+            side = 1
+        else:
+            b, fb = c, fc
+            if side == -1:
+                fa *= 0.5
+            side = -1
+    return c, pc, vc
+
+
 def step_with_bounce(
     p: Vec, v: Vec, w: Vec, dt: float, prm: FlightParams, model: BounceModel
 ) -> tuple[Vec, Vec, Vec, float | None]:
-    """Advance dt (s); a table contact inside the step is located by bisection on
-    z = BALL_RADIUS and applied as a velocity/spin reset. Returns (p, v, w, tau) with tau the
-    time of the contact from the step's start (None without contact).
+    """Advance dt (s); a table contact inside the step is located on z = BALL_RADIUS
+    (:func:`locate_crossing`) and applied as a velocity/spin reset. Returns (p, v, w, tau) with
+    tau the time of the contact from the step's start (None without contact).
 
     Whether the crossing is on the table is decided at the located contact point, as the physics
     engine does: the step's end point has moved on by up to the horizontal speed times dt (3 cm
@@ -107,16 +137,7 @@ def step_with_bounce(
     p1, v1 = rk4(p, v, w, dt, prm)
     if not (p1[2] < BALL_RADIUS <= p[2] and v1[2] < 0.0):
         return p1, v1, w, None
-    lo, hi = 0.0, dt
-    for _ in range(30):
-        mid = 0.5 * (lo + hi)
-        pm, _ = rk4(p, v, w, mid, prm)
-        if pm[2] > BALL_RADIUS:
-            lo = mid
-        else:
-            hi = mid
-    tau = 0.5 * (lo + hi)
-    pc, vc = rk4(p, v, w, tau, prm)
+    tau, pc, vc = locate_crossing(p, v, w, dt, prm, p[2] - BALL_RADIUS, p1[2] - BALL_RADIUS)
     if not on_table(pc[0], pc[1]):
         return p1, v1, w, None  # through the surface's plane beside the table: no contact
     v_out, w_out = table_bounce(np.array(vc), np.array(w), model)

@@ -3,9 +3,9 @@
 The flight step and the impact law are the physics engine's own compiled ones (``engine.rk4``,
 ``engine.impact_law``: the formulas of ``ttdrake.physics.flight`` and ``ttdrake.physics.bounce``),
 called with this module's model vector, the impact law with n = +z_T on a static table; the
-table contact is located by bisection inside a step. The tests tie them to round-off
-through the EKF and hit-prediction kernels, compared with their numpy references
-(tests/estimation/references.py, built on the same step on Python floats in
+table contact inside a step is located by the engine's own locator (``engine.locate_crossing``).
+The tests tie them to round-off through the EKF and hit-prediction kernels, compared with their
+numpy references (tests/estimation/references.py, built on the same step on Python floats in
 tests/estimation/reference_flight.py), and the contact step to the physics engine's. Working on
 plain floats and small preallocated arrays, one call replaces hundreds of numpy calls on
 3-vectors:
@@ -68,11 +68,12 @@ def table_bounce(vx, vy, vz, wx, wy, wz, m):
 
 @njit(cache=True)
 def step_with_bounce(px, py, pz, vx, vy, vz, wx, wy, wz, dt, m, out):
-    """Advance dt (s) by one RK4 step, a table contact inside it located by bisection on z = r
-    and applied as a velocity and spin reset (``step_with_bounce`` of
-    tests/estimation/reference_flight.py on floats); out (9,) gets (p, v, w). Returns the
-    contact time from the step's start, or -1.0 without a contact. Whether the crossing of
-    z = r is on the table is decided at the located contact point, not at the step's end.
+    """Advance dt (s) by one RK4 step, a table contact inside it located on z = r by the
+    engine's locator (``engine.locate_crossing``) and applied as a velocity and spin reset
+    (``step_with_bounce`` of tests/estimation/reference_flight.py on floats); out (9,) gets
+    (p, v, w). Returns the contact time from the step's start, or -1.0 without a contact.
+    Whether the crossing of z = r is on the table is decided at the located contact point, not
+    at the step's end.
 
     A step that starts in contact (centre between the surface and z = r over the table, moving
     down: an estimate a measurement update left just below r) bounces at its start; otherwise
@@ -89,16 +90,10 @@ def step_with_bounce(px, py, pz, vx, vy, vz, wx, wy, wz, dt, m, out):
         out[0], out[1], out[2], out[3], out[4], out[5] = q
         out[6], out[7], out[8] = wx, wy, wz
         return -1.0
-    lo, hi = 0.0, dt
-    for _ in range(30):
-        mid = 0.5 * (lo + hi)
-        qm = rk4(px, py, pz, vx, vy, vz, wx, wy, wz, mid, m)
-        if qm[2] > r:
-            lo = mid
-        else:
-            hi = mid
-    tau = 0.5 * (lo + hi)
-    c = rk4(px, py, pz, vx, vy, vz, wx, wy, wz, tau, m)
+    tau, c = engine.locate_crossing(
+        px, py, pz, vx, vy, vz, wx, wy, wz, dt, m[K_KD], m[K_KM], m[K_G],
+        0.0, 0.0, 1.0, r, 0.0, 0.0, pz - r, q[2] - r,
+    )  # fmt: skip
     if not (0.0 <= c[0] <= m[K_TL] and abs(c[1]) <= 0.5 * m[K_TW]):
         # through the surface's plane beside the table: no contact
         out[0], out[1], out[2], out[3], out[4], out[5] = q

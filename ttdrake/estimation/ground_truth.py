@@ -1,10 +1,11 @@
 """Ground-truth incoming balls for perception tests and benchmarks.
 
 A ball is launched from behind the opponent's end towards the robot (x_T decreasing), flies
-over the net, bounces once on the robot's half (located by bisection on z_T = BALL_RADIUS, then
-``table_bounce``), and is followed until its centre crosses the hitting plane x_T = HIT_PLANE_X.
-The flight uses ``flight.rk4_step`` with steps of ``dt`` (1 ms); the state at any time is found
-by one more RK4 step from the knot before it, so sampled states are as exact as the integrator.
+over the net, bounces once on the robot's half (located on z_T = BALL_RADIUS by the physics
+engine's contact locator, then ``table_bounce``), and is followed until its centre crosses the
+hitting plane x_T = HIT_PLANE_X (located the same way). The flight uses ``flight.rk4_step``
+with steps of ``dt`` (1 ms); the state at any time is found by one more RK4 step from the knot
+before it, so sampled states are as exact as the integrator.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ttdrake.physics import engine
 from ttdrake.physics.bounce import REALISTIC, BounceModel, table_bounce
 from ttdrake.physics.flight import FlightParams, rk4_step
 from ttdrake.physics.table import BALL_RADIUS, HIT_PLANE_X, NET_HEIGHT, NET_X, TableGeometry
@@ -47,6 +49,18 @@ class BallTrajectory:
         return self.state(self.t_hit)
 
 
+def _crossing(p, v, w, dt, params: FlightParams, n: tuple, d: float):
+    """(tau, p, v) where the step of length dt from (p, v, w) crosses n . p = d: the physics
+    engine's contact locator (``engine.locate_crossing``), the one the estimators use too."""
+    g0 = float(np.dot(n, p)) - d
+    p1, _ = rk4_step(p, v, w, dt, params)
+    tau, st = engine.locate_crossing(
+        *p, *v, *w, dt, params.k_drag, params.k_magnus, params.gravity,
+        *n, d, 0.0, 0.0, g0, float(np.dot(n, p1)) - d,
+    )  # fmt: skip
+    return tau, np.array(st[:3]), np.array(st[3:])
+
+
 def simulate_flight(
     p0: np.ndarray,
     v0: np.ndarray,
@@ -73,13 +87,7 @@ def simulate_flight(
         p1, v1 = rk4_step(p, v, w, dt, params)
         contact = None
         if p1[2] < BALL_RADIUS <= p[2] and v1[2] < 0.0:
-            lo, hi = 0.0, dt
-            for _ in range(50):
-                mid = 0.5 * (lo + hi)
-                pm, _ = rk4_step(p, v, w, mid, params)
-                lo, hi = (mid, hi) if pm[2] > BALL_RADIUS else (lo, mid)
-            tau = 0.5 * (lo + hi)
-            pc, vc = rk4_step(p, v, w, tau, params)
+            tau, pc, vc = _crossing(p, v, w, dt, params, (0.0, 0.0, 1.0), BALL_RADIUS)
             # on the table where the ball meets the surface's plane, not where the step ends
             if table.on_table(pc[0], pc[1]):
                 contact = (tau, pc, vc)
@@ -93,12 +101,7 @@ def simulate_flight(
                 t_bounce = t
             continue
         if p1[0] < x_end <= p[0]:
-            lo, hi = 0.0, dt
-            for _ in range(50):
-                mid = 0.5 * (lo + hi)
-                pm, _ = rk4_step(p, v, w, mid, params)
-                lo, hi = (mid, hi) if pm[0] > x_end else (lo, mid)
-            t_hit = t + 0.5 * (lo + hi)
+            t_hit = t + _crossing(p, v, w, dt, params, (1.0, 0.0, 0.0), x_end)[0]
         t, p, v = t + dt, p1, v1
         ts.append(t), ps.append(p), vs.append(v), ws.append(w)
         if not np.isnan(t_hit) or p[2] < -1.0:

@@ -143,6 +143,42 @@ def _gval(ev, k, px, py, pz, t):
 
 
 @njit(cache=True)
+def locate_crossing(
+    px, py, pz, vx, vy, vz, wx, wy, wz, hs, kd, km, g, nx, ny, nz, d, nv, t, g0, g1
+):  # fmt: skip
+    """Where inside a step of length hs from time t the ball crosses the plane
+    n . p = d + nv t, given the signed distances g0 at the step's start and g1 < 0 at its end:
+    Illinois regula falsi on phi(tau) = g(RK4(y, tau), t + tau), to |g| < LOCATE_TOL. Returns
+    (tau, the RK4 state (p, v) at tau). The one contact locator: ``fly`` and the estimators'
+    table contact (``estimation.flight_kernels.step_with_bounce``) call it."""
+    a, fa, b, fb = 0.0, g0, hs, g1
+    side = 0
+    c = 0.0
+    st = (px, py, pz, vx, vy, vz)
+    for _ in range(60):
+        den = fb - fa
+        # Equal end values (a start within EPS_G below the plane after a slow bounce): fall
+        # back to bisection rather than divide by zero.
+        c = (a * fb - b * fa) / den if den != 0.0 else 0.5 * (a + b)
+        c = min(max(c, 0.0), hs)  # a start below the plane gives a bracket at 0
+        st = rk4(px, py, pz, vx, vy, vz, wx, wy, wz, c, kd, km, g)
+        fc = nx * st[0] + ny * st[1] + nz * st[2] - d - nv * (t + c)
+        if abs(fc) < LOCATE_TOL or b - a < 1e-15:
+            break
+        if fc > 0.0:
+            a, fa = c, fc
+            if side == 1:
+                fb *= 0.5
+            side = 1
+        else:
+            b, fb = c, fc
+            if side == -1:
+                fa *= 0.5
+            side = -1
+    return c, st
+
+
+@njit(cache=True)
 def _condition(kind, px, py, pz, t, prm, rk):
     """Whether a located crossing is a contact (see the module docstring)."""
     if kind == KIND_TABLE:
@@ -205,31 +241,11 @@ def fly(s, t_end, h, prm, ev, rk, rec, out):
                 g1 = _gval(ev, k, qx, qy, qz, t_target)
                 if not (g0 >= -EPS_G and g1 < 0.0):
                     continue
-                # Illinois regula falsi on phi(tau) = g(RK4(y, tau), t + tau).
-                a, fa, b, fb = 0.0, g0, hs, g1
-                side = 0
-                c = 0.0
-                st = (px, py, pz, vx, vy, vz)
-                for _ in range(60):
-                    den = fb - fa
-                    # Equal end values (a start within EPS_G below the plane after a slow
-                    # bounce): fall back to bisection rather than divide by zero.
-                    c = (a * fb - b * fa) / den if den != 0.0 else 0.5 * (a + b)
-                    c = min(max(c, 0.0), hs)  # a start below the plane gives a bracket at 0
-                    st = rk4(px, py, pz, vx, vy, vz, w[0], w[1], w[2], c, kd, km, g)
-                    fc = _gval(ev, k, st[0], st[1], st[2], t + c)
-                    if abs(fc) < LOCATE_TOL or b - a < 1e-15:
-                        break
-                    if fc > 0.0:
-                        a, fa = c, fc
-                        if side == 1:
-                            fb *= 0.5
-                        side = 1
-                    else:
-                        b, fb = c, fc
-                        if side == -1:
-                            fa *= 0.5
-                        side = -1
+                c, st = locate_crossing(
+                    px, py, pz, vx, vy, vz, w[0], w[1], w[2], hs, kd, km, g,
+                    ev[k, EV_NX], ev[k, EV_NY], ev[k, EV_NZ], ev[k, EV_D], ev[k, EV_NV], t,
+                    g0, g1,
+                )  # fmt: skip
                 if c >= best_tau:
                     continue
                 kind = int(ev[k, EV_KIND])
