@@ -17,8 +17,8 @@ import math
 
 import numpy as np
 
+from ttdrake.physics import engine
 from ttdrake.physics.bounce import BounceModel, table_bounce
-from ttdrake.physics.engine import LOCATE_TOL
 from ttdrake.physics.flight import FlightParams
 from ttdrake.physics.table import BALL_RADIUS, TABLE_LENGTH, TABLE_WIDTH
 
@@ -91,30 +91,14 @@ def bounce_jacobian(v: np.ndarray, w: np.ndarray, model: BounceModel) -> np.ndar
 def locate_crossing(
     p: Vec, v: Vec, w: Vec, dt: float, prm: FlightParams, g0: float, g1: float
 ) -> tuple[float, Vec, Vec]:
-    """The engine's contact locator (``engine.locate_crossing``: Illinois regula falsi on the
-    RK4 map) for the plane z = BALL_RADIUS, on Python floats: (tau, p, v) at the crossing."""
-    a, fa, b, fb = 0.0, g0, dt, g1
-    side = 0
-    c, pc, vc = 0.0, p, v
-    for _ in range(60):
-        den = fb - fa
-        c = (a * fb - b * fa) / den if den != 0.0 else 0.5 * (a + b)
-        c = min(max(c, 0.0), dt)
-        pc, vc = rk4(p, v, w, c, prm)
-        fc = pc[2] - BALL_RADIUS
-        if abs(fc) < LOCATE_TOL or b - a < 1e-15:
-            break
-        if fc > 0.0:
-            a, fa = c, fc
-            if side == 1:
-                fb *= 0.5
-            side = 1
-        else:
-            b, fb = c, fc
-            if side == -1:
-                fa *= 0.5
-            side = -1
-    return c, pc, vc
+    """(tau, p, v) where the step crosses z = BALL_RADIUS: the physics engine's one contact
+    locator (``engine.locate_crossing``; tested against the engine's own flights), called with
+    Python floats, not rewritten here."""
+    tau, st = engine.locate_crossing(
+        *p, *v, *w, dt, prm.k_drag, prm.k_magnus, prm.gravity,
+        0.0, 0.0, 1.0, BALL_RADIUS, 0.0, 0.0, g0, g1,
+    )  # fmt: skip
+    return float(tau), tuple(st[:3]), tuple(st[3:])
 
 
 def step_with_bounce(
