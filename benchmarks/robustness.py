@@ -23,14 +23,17 @@ learning issue): no stuck seed anywhere, and the worst seed within 3 x the media
 paper-world serve configurations; the script prints them, met or not.
 
 Runs go to ``--workers`` (default 2: both cores) processes, one torch thread each. Every finished
-run is appended to ``robustness_runs.jsonl`` beside the output (flushed), and a rerun of the same
-command skips the runs found there, so a killed benchmark loses at most the runs in flight.
+run is appended to ``robustness_runs.jsonl`` beside the output (flushed), with the agent config it
+played, and a rerun of the same command skips the runs found there for the same agent config, so
+a killed benchmark loses at most the runs in flight and a changed default replays its
+configuration.
 ``--seeds``, ``--episodes``, ``--configs`` and ``--out`` serve trials.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -61,14 +64,19 @@ def one_run(name: str, seed: int, episodes: int) -> dict:
     """One ``ttdrake learn`` run (its defaults, no recording, no files) -> its figures."""
     import torch
 
-    from ttdrake.learning.aprg import AprgAgent, AprgConfig
+    from ttdrake.learning.aprg import AprgAgent
     from ttdrake.learning.env import EnvConfig, make_problem
-    from ttdrake.learning.loop import BALL_SEED_OFFSET, collapsed, run_learning
+    from ttdrake.learning.loop import (
+        BALL_SEED_OFFSET,
+        collapsed,
+        learn_agent_config,
+        run_learning,
+    )
 
     torch.set_num_threads(1)
     torch.use_deterministic_algorithms(True)
     scenario, bounce, prior = CONFIGS[name]
-    config = AprgConfig(critic_prior=prior, seed=seed)
+    config = learn_agent_config(paper_critic=not prior, seed=seed)  # as `ttdrake learn`
     problem = make_problem(EnvConfig(scenario=scenario, bounce=bounce, noise="none"))
     warnings = []
 
@@ -84,11 +92,22 @@ def one_run(name: str, seed: int, episodes: int) -> dict:
         "config": name,
         "seed": seed,
         "episodes": episodes,
+        "agent": dataclasses.asdict(config),
         "last50_error_mm": 1000.0 * float(last["mean_goal_error"]),
         "last50_return_rate": float(last["return_rate"]),
         "collapse_warnings": len(warnings),
         "wall_s": time.perf_counter() - start,
     }
+
+
+def agent_of(run: dict) -> dict | None:
+    """The agent config (a dict) a run of this configuration and seed plays now."""
+    from ttdrake.learning.loop import learn_agent_config
+
+    if run.get("config") not in CONFIGS:
+        return None
+    prior = CONFIGS[run["config"]][2]
+    return dataclasses.asdict(learn_agent_config(paper_critic=not prior, seed=run["seed"]))
 
 
 def summarise(runs: list[dict], seeds: list[int]) -> dict:
@@ -146,7 +165,8 @@ def main(argv: list[str] | None = None) -> int:
                 r = json.loads(line)
             except json.JSONDecodeError:  # a line cut by a kill: that run is played again
                 continue
-            if r.get("episodes") == args.episodes:
+            # reused only for the same agent (a changed default replays the configuration)
+            if r.get("episodes") == args.episodes and r.get("agent") == agent_of(r):
                 done[(r["config"], r["seed"])] = r
     jobs = [(c, s) for c in configs for s in args.seeds if (c, s) not in done]
     print(

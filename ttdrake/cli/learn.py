@@ -35,10 +35,9 @@ def learn_scenario(args: argparse.Namespace):
     from ttdrake.config.loader import ConfigError, load_typed, read_yaml
     from ttdrake.config.scenario import LearningConfig, Scenario, load_scenario
     from ttdrake.learning.env import EnvConfig
+    from ttdrake.learning.loop import learn_agent_config
 
-    # The model-prior critic is this command's default (our most accurate); --paper-critic gives
-    # the paper's critic.
-    agent = AprgConfig(critic_prior=not args.paper_critic, seed=args.seed)
+    agent = learn_agent_config(args.paper_critic, args.seed)  # the model-prior or paper critic
     path = args.config
     data = read_yaml(path) if path is not None else None
     known = {f.name for f in dataclasses.fields(Scenario)}
@@ -109,8 +108,6 @@ def run(args: argparse.Namespace) -> int:
     # A torch op without a deterministic implementation raises instead of varying between runs
     # (the agent also runs its arithmetic on one thread: ttdrake.learning.determinism).
     torch.use_deterministic_algorithms(True)
-    # The model-prior critic is this command's default (our most accurate); --paper-critic gives
-    # the paper's critic.
     scenario = learn_scenario(args)  # the one typed configuration; args follow it
     config, env_config = scenario.learning.agent, scenario.world
     problem = make_problem(env_config)
@@ -207,7 +204,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "(world.noise=robot); the value is YAML",
     )
     p.add_argument(
-        "--paper-critic", action="store_true", help="the paper's critic (no model-prior features)"
+        "--paper-critic",
+        action="store_true",
+        help="the paper's critic (no model-prior features)",
     )
     p.add_argument("--record", type=int, default=3, help="strokes to record in Meshcat (0: none)")
     p.add_argument("--out", default="runs/learn", help="output folder")

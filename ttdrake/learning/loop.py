@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ttdrake.learning.aprg import AprgAgent
+from ttdrake.learning.aprg import AprgAgent, AprgConfig
 from ttdrake.learning.problem import OneStepProblem, action_to_normalised
 from ttdrake.learning.recovery import (  # noqa: F401 (re-exported: the loop's collapse signal)
     COLLAPSE_RETURN_RATE,
@@ -42,6 +42,13 @@ EPISODE_FIELDS = (
 #: ``ttdrake learn`` draws its balls from (agent seed + this, episode): the balls and the
 #: agent's own draws come from different seeds
 BALL_SEED_OFFSET = 1000
+
+
+def learn_agent_config(paper_critic: bool, seed: int) -> AprgConfig:
+    """The agent of ``ttdrake learn`` (and of benchmarks/robustness.py): the model-prior critic
+    (our most accurate), or with ``paper_critic`` the paper's critic (no model-prior features);
+    the other fields AprgConfig's defaults."""
+    return AprgConfig(critic_prior=not paper_critic, seed=seed)
 
 
 @dataclass
