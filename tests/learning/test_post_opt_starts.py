@@ -116,3 +116,4 @@ def test_the_agent_recovers_from_a_collapse_it_notices(trained, recover):
     assert not prg.recovering
     assert res.returned.all() and np.mean(res.goal_error) < 0.1, res.goal_error
     assert float(prg.actor[-2].bias.detach().abs().max()) < 5.0  # the saturated actor was redrawn
+    assert 40 < prg.actor_redrawn_at <= 50  # once, on the ball that raised the signal

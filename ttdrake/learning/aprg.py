@@ -280,6 +280,7 @@ class AprgAgent:
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c.actor_lr, foreach=True)
         self.buffer = ReplayBuffer()
         self.episodes_seen = 0
+        self.actor_redrawn_at = -1  # episodes_seen when the recovery last redrew the actor
         self._rngs = EpisodeGenerators(c.seed)
         self._goal_centre = torch.as_tensor(GOAL_CENTRE, dtype=torch.float32)
         self._goal_scale = torch.as_tensor(GOAL_SCALE, dtype=torch.float32)
@@ -474,9 +475,9 @@ class AprgAgent:
         data = self.buffer.tensors()
         n = len(self.buffer)
         critic_loss = actor_loss = float("nan")
-        if c.recover and collapse_began(
-            self.stored_returned(), c.warmup
-        ):  # see recovery's docstring
+        began = c.recover and collapse_began(self.stored_returned(), c.warmup)
+        if began and self.actor_redrawn_at != self.episodes_seen:  # once (recovery's docstring)
+            self.actor_redrawn_at = self.episodes_seen
             reinitialise(self.actor, int(self.rng(TRAIN_STREAM).integers(2**31)))
             self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c.actor_lr, foreach=True)
         for _ in range(c.critic_steps):
@@ -535,6 +536,7 @@ class AprgAgent:
                 "actor_opt": self.actor_opt.state_dict(),
                 "buffer": self.buffer.state_dict(),
                 "episodes_seen": self.episodes_seen,
+                "actor_redrawn_at": self.actor_redrawn_at,
                 "rngs": self._rngs.state_dict(),
             }
         )
@@ -557,6 +559,7 @@ class AprgAgent:
         self.actor_opt.load_state_dict(state["actor_opt"])
         self.buffer.load_state_dict(state["buffer"])
         self.episodes_seen = int(state["episodes_seen"])
+        self.actor_redrawn_at = int(state.get("actor_redrawn_at", -1))
         # Files from before per-episode generators hold no "rngs": fresh ones for this episode.
         fresh = {"seed": self.config.seed, "episode": self.episodes_seen, "streams": {}}
         self._rngs.load_state_dict(state.get("rngs", fresh))
