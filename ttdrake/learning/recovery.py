@@ -70,9 +70,11 @@ def reinitialise(module: nn.Module, seed: int) -> None:
 
 def returned_from_params(params: np.ndarray) -> np.ndarray:
     """Whether each ball of the reward parameters (..., 3): landing x, landing y (m, frame T),
-    h, was returned: its landing point on the opponent's half. A ball that never landed is
-    stored beyond the goal along x_T (``reward.finite_landing``), off the table; one in the
-    net at the net, not beyond it."""
+    h, was returned: its landing point on the opponent's half. A ball in the net is stored at
+    the net, not beyond it; one that never landed NEVER_LANDED_ERROR (1 m) beyond the goal along
+    x_T (``reward.finite_landing``), off the table for any goal beyond x_T = 1.74 m (the shipped
+    goals are at 2.0-2.4 m): with a goal nearer the net such a (rare) ball would count here as
+    returned."""
     p = np.asarray(params, dtype=float)
     return _TABLE.on_opponent_half(p[..., 0], p[..., 1])
 
