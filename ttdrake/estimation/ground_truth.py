@@ -49,11 +49,11 @@ class BallTrajectory:
         return self.state(self.t_hit)
 
 
-def _crossing(p, v, w, dt, params: FlightParams, n: tuple, d: float):
-    """(tau, p, v) where the step of length dt from (p, v, w) crosses n . p = d: the physics
-    engine's contact locator (``engine.locate_crossing``), the one the estimators use too."""
+def _crossing(p, v, w, dt, params: FlightParams, p1, n: tuple, d: float):
+    """(tau, p, v) where the step of length dt from (p, v, w), ending at ``p1``, crosses
+    n . p = d: the physics engine's contact locator (``engine.locate_crossing``), the one the
+    estimators use too."""
     g0 = float(np.dot(n, p)) - d
-    p1, _ = rk4_step(p, v, w, dt, params)
     tau, st = engine.locate_crossing(
         *p, *v, *w, dt, params.k_drag, params.k_magnus, params.gravity,
         *n, d, 0.0, 0.0, g0, float(np.dot(n, p1)) - d,
@@ -87,7 +87,7 @@ def simulate_flight(
         p1, v1 = rk4_step(p, v, w, dt, params)
         contact = None
         if p1[2] < BALL_RADIUS <= p[2] and v1[2] < 0.0:
-            tau, pc, vc = _crossing(p, v, w, dt, params, (0.0, 0.0, 1.0), BALL_RADIUS)
+            tau, pc, vc = _crossing(p, v, w, dt, params, p1, (0.0, 0.0, 1.0), BALL_RADIUS)
             # on the table where the ball meets the surface's plane, not where the step ends
             if table.on_table(pc[0], pc[1]):
                 contact = (tau, pc, vc)
@@ -101,7 +101,7 @@ def simulate_flight(
                 t_bounce = t
             continue
         if p1[0] < x_end <= p[0]:
-            t_hit = t + _crossing(p, v, w, dt, params, (1.0, 0.0, 0.0), x_end)[0]
+            t_hit = t + _crossing(p, v, w, dt, params, p1, (1.0, 0.0, 0.0), x_end)[0]
         t, p, v = t + dt, p1, v1
         ts.append(t), ps.append(p), vs.append(v), ws.append(w)
         if not np.isnan(t_hit) or p[2] < -1.0:

@@ -4,7 +4,7 @@ The closed form of the joint table of ``ttdrake.kinematics.kr6`` (its lengths ar
 there; tests check it against the chain and the URDF), all in the base frame K. At q = 0 the
 arm points along +x_K. With Rz, Ry, Rx the elementary rotations:
 
-    R_B3 = Rz(-q1) Ry(q2 + q3)                  (A1 turns about -z, A2 and A3 about +y)
+    R_K3 = Rz(-q1) Ry(q2 + q3)                  (A1 turns about -z, A2 and A3 about +y)
     R_36 = Rx(-q4) Ry(q5) Rx(-q6)               (A4 and A6 about -x, A5 about +y)
     p_KW = Rz(-q1) ([0.025, 0, 0.400] + Ry(q2) [0.455, 0, 0] + Ry(q2 + q3) [0.420, 0, 0.035])
 

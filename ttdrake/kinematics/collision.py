@@ -178,13 +178,13 @@ class CollisionScreen:
         return reach
 
     def _check_fk(self) -> None:
-        """The numpy chain must match the plant (fails loudly if the URDF changes)."""
+        """The joint table's chain must match the plant (fails loudly if the URDF changes)."""
         q = np.array([0.3, -0.7, 1.1, 0.4, -0.9, 0.6])
         R, p = self._poses_T(q[None])
         for i, name in enumerate(MOVING_BODIES):
             X = self.model.X_TF(q, name).GetAsMatrix4()
             if not (np.allclose(X[:3, :3], R[0, i], atol=1e-9) and np.allclose(X[:3, 3], p[0, i])):
-                raise RuntimeError(f"closed-form kinematics disagree with the plant at {name}")
+                raise RuntimeError(f"the joint table's chain disagrees with the plant at {name}")
 
     def _poses_T(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         R_K, p_K = body_poses_K(q)
