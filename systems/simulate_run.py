@@ -41,6 +41,7 @@ from ttdrake.config.loader import to_plain
 from ttdrake.kinematics.robot import build_robot_model
 from ttdrake.learning.aprg import AprgAgent, AprgConfig
 from ttdrake.learning.loop import collapsed
+from ttdrake.learning.recovery import RECOVERING
 from ttdrake.learning.run_log import CHECKPOINT_FILE, RunLog, write_text_atomic
 from ttdrake.learning.tuned import aprg_config, tuned_config
 from ttdrake.scenarios import make_scenario
@@ -133,12 +134,14 @@ def progress_line(
         f"last {len(last)}: {1e3 * error:6.1f} mm, returned "
         f"{100 * np.mean([x.returned for x in last]):3.0f}%, accepted "
         f"{100 * np.mean([x.accepted for x in last]):3.0f}% | {elapsed_s:6.1f} s"
-    ) + (
-        "  <- few returned: stuck or still learning"
-        + ("; recovering: exploring around the returned actions" if recover else "")
-        if warmup is not None and collapsed([x.returned for x in results], warmup)
-        else ""
-    )
+    ) + _collapse_note(results, warmup, recover)
+
+
+def _collapse_note(results: Sequence[EpisodeResult], warmup: int | None, recover: bool) -> str:
+    """``progress_line``'s collapse warning ("" without a warm-up or a collapse)."""
+    if warmup is None or not collapsed([x.returned for x in results], warmup):
+        return ""
+    return "  <- few returned: stuck or still learning" + (f"; {RECOVERING}" if recover else "")
 
 
 def plot_learning_curve(

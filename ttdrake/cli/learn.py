@@ -63,12 +63,12 @@ def collapse_warning(hist, warmup: int, recover: bool = False) -> str:
     COLLAPSE_WINDOW balls were returned (``ttdrake.learning.loop.collapsed``; the episode log's
     ``collapsed`` field), else ""; with ``recover`` (the agent's ``AprgConfig.recover``), it
     says that the next ball explores around the returned actions (``ttdrake.learning.recovery``)."""
-    from ttdrake.learning.loop import COLLAPSE_WINDOW, collapsed
+    from ttdrake.learning.recovery import COLLAPSE_WINDOW, RECOVERING, collapsed
 
     if not collapsed(hist.returned, warmup):
         return ""
     rate = hist.last(COLLAPSE_WINDOW)["return_rate"]
-    then = "; recovering: exploring around the returned actions" if recover else ""
+    then = f"; {RECOVERING}" if recover else ""
     return f"  <- only {100 * rate:.0f}% returned: stuck or still learning{then}"
 
 
@@ -204,9 +204,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "(world.noise=robot); the value is YAML",
     )
     p.add_argument(
-        "--paper-critic",
-        action="store_true",
-        help="the paper's critic (no model-prior features)",
+        "--paper-critic", action="store_true", help="the paper's critic (no model-prior features)"
     )
     p.add_argument("--record", type=int, default=3, help="strokes to record in Meshcat (0: none)")
     p.add_argument("--out", default="runs/learn", help="output folder")

@@ -42,6 +42,8 @@ from ttdrake.physics.table import TableGeometry
 COLLAPSE_WINDOW = 10  #: balls over which the return rate is watched after the warm-up
 COLLAPSE_RETURN_RATE = 0.5  #: below this return rate a run is flagged as collapsed
 RECOVERY_POOL = 512  #: latest stored episodes whose returned actions recovery explores around
+#: what the progress lines add to their collapse warning when the agent recovers
+RECOVERING = "recovering: exploring around the returned actions"
 
 _TABLE = TableGeometry()
 
