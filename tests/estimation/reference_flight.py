@@ -2,10 +2,12 @@
 numpy references of the EKF's predict and of the hit prediction (``references``) that the
 compiled kernels are compared with.
 
-The formulas are those of ``ttdrake.physics.flight`` (drag + Magnus + gravity, classic RK4) and
-the contacts those of ``ttdrake.physics.bounce``, written out per ball on floats and 3-tuples
-(no numba). ``test_estimation_chain`` ties these functions to ``flight.rk4_step`` to round-off,
-``test_bounce_at_table_lines`` the contact step to the physics engine's.
+The formulas are those of ``ttdrake.physics.flight`` (drag + Magnus + gravity, classic RK4),
+written out per ball on floats and 3-tuples (no numba); the contacts are the numpy impact law of
+tests/physics/reference_physics.py, so that nothing here runs the compiled engine's physics
+(``flight`` and ``bounce`` compute through it). ``test_estimation_chain`` ties these functions
+to ``flight.rk4_step`` to round-off, ``test_bounce_at_table_lines`` the contact step to the
+physics engine's.
 
 Also the linearisation used by the EKF: the acceleration Jacobian and the state transition of
 one step for the state x = (p_TB, v_TB) in frame T.
@@ -14,13 +16,18 @@ one step for the state x = (p_TB, v_TB) in frame T.
 from __future__ import annotations
 
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 
 from ttdrake.physics import engine
-from ttdrake.physics.bounce import BounceModel, table_bounce
+from ttdrake.physics.bounce import BounceModel
 from ttdrake.physics.flight import FlightParams
 from ttdrake.physics.table import BALL_RADIUS, TABLE_LENGTH, TABLE_WIDTH
+
+sys.path.insert(0, str(Path(__file__).parents[1] / "physics"))
+from reference_physics import table_bounce  # noqa: E402  (a test helper, not a package)
 
 Vec = tuple[float, float, float]
 

@@ -10,13 +10,13 @@ import reference_flight as rf
 
 from ttdrake.estimation.camera_model import default_stereo_rig, load_calibration, save_calibration
 from ttdrake.estimation.detection import Detection
-from ttdrake.estimation.ground_truth import sample_incoming
 from ttdrake.estimation.hit_prediction import predict_hit
 from ttdrake.estimation.spin_fit import SpinFitConfig, fit_spin
 from ttdrake.estimation.tracker import BallTracker
 from ttdrake.estimation.triangulation import TriangulationConfig, triangulate
 from ttdrake.physics.bounce import REALISTIC, table_bounce
 from ttdrake.physics.flight import FlightParams, rk4_step
+from ttdrake.scenarios.incoming import sample_incoming
 
 RIG = default_stereo_rig(640, 512)
 

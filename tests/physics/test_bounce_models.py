@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+import reference_physics as ref
 
 from ttdrake.physics import engine
 from ttdrake.physics.bounce import (
@@ -84,7 +85,7 @@ def test_realistic_impacts_never_create_energy():
     assert np.all(energy(v2, w2) <= energy(v, w) + 1e-9)
 
 
-def test_compiled_impact_equals_numpy_impact():
+def test_compiled_impact_equals_the_numpy_oracle():
     rng = np.random.default_rng(5)
     for contact in (REALISTIC.table, REALISTIC.racket, PAPER.racket):
         for _ in range(50):
@@ -94,7 +95,7 @@ def test_compiled_impact_equals_numpy_impact():
             if np.dot(v - vs, n) >= 0:
                 continue
             w = rng.normal(scale=60.0, size=3)
-            v_ref, w_ref = impact(v, w, n, vs, contact)
+            v_ref, w_ref = ref.impact(v, w, n, vs, contact)
             v_c, w_c = v.copy(), w.copy()
             engine.impact(
                 v_c, w_c, n, vs, contact.restitution, contact.friction, SHELL_INERTIA_FACTOR, R

@@ -17,6 +17,10 @@ is the same condition for k = 2/3.
 
 With e = 1 and mu = 0 the law is the paper's: the table gives v_z' = -v_z and the racket gives
 (v_b . n)' = 2 (v_r . n) - (v_b . n) with the tangential velocity and the spin unchanged.
+
+The law is computed in one place, ``engine.impact_law`` (compiled with numba), which the engine's
+flights, the estimators and ``impact`` / ``table_bounce`` here (the numpy-array API) all call.
+The tests' independent numpy oracle is tests/physics/reference_physics.py.
 """
 
 from __future__ import annotations
@@ -25,9 +29,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ttdrake.physics import engine
 from ttdrake.physics.table import BALL_RADIUS
 
 SHELL_INERTIA_FACTOR = 2.0 / 3.0  # I = k m r^2 for a thin spherical shell
+_UP, _STILL = np.array([0.0, 0.0, 1.0]), np.zeros(3)  # the table's normal and velocity
 
 
 @dataclass(frozen=True)
@@ -97,36 +103,23 @@ def impact(
     contact: ContactParams,
     radius: float = BALL_RADIUS,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Ball velocity and spin just after an impact (numpy reference of the law above).
+    """Ball velocity (m/s) and spin (rad/s) just after an impact (the law above).
 
-    ``v``, ``w``, ``v_surface`` and the unit normal ``n`` (towards the ball) are (..., 3). The
-    ball must approach the surface: (v - v_surface) . n < 0.
+    ``v``, ``w``, ``v_surface`` and the unit normal ``n`` (towards the ball) are (..., 3) arrays
+    that broadcast together; both results have the broadcast shape. The ball must approach the
+    surface: (v - v_surface) . n < 0, else ValueError.
     """
-    v = np.asarray(v, dtype=float)
-    w = np.asarray(w, dtype=float)
-    n = np.asarray(n, dtype=float)
-    u = v - np.asarray(v_surface, dtype=float)
-    u_n = np.sum(u * n, axis=-1, keepdims=True)
-    if np.any(u_n >= 0.0):
+    shape, (V, W, N, VS) = engine.as_rows(v, w, n, v_surface)
+    if np.any(np.sum((V - VS) * N, axis=1) >= 0.0):
         raise ValueError("impact: the ball does not approach the surface ((v - v_S) . n >= 0)")
-    e, mu, k = contact.restitution, contact.friction, SHELL_INERTIA_FACTOR
-    u_t = u - u_n * n
-    slip = u_t - radius * np.cross(w, n)
-    slip_norm = np.linalg.norm(slip, axis=-1, keepdims=True)
-    p_roll = -(k / (1.0 + k)) * slip
-    p_max = mu * (1.0 + e) * np.abs(u_n)
-    sliding = np.linalg.norm(p_roll, axis=-1, keepdims=True) > p_max
-    safe_norm = np.where(slip_norm > 0.0, slip_norm, 1.0)
-    p_t = np.where(sliding, -p_max * slip / safe_norm, p_roll)
-    v_out = np.asarray(v_surface, dtype=float) + u_t + p_t - e * u_n * n
-    w_out = w - np.cross(n, p_t) / (k * radius)
-    return v_out, w_out
+    v_out, w_out = np.empty_like(V), np.empty_like(W)
+    e, mu = float(contact.restitution), float(contact.friction)  # one compiled specialisation
+    engine.impact_rows(V, W, N, VS, e, mu, SHELL_INERTIA_FACTOR, float(radius), v_out, w_out)
+    return v_out.reshape(shape), w_out.reshape(shape)
 
 
 def table_bounce(
     v: np.ndarray, w: np.ndarray, model: BounceModel, radius: float = BALL_RADIUS
 ) -> tuple[np.ndarray, np.ndarray]:
     """Bounce on the (static, horizontal) table: the impact law with n = +z_T."""
-    v = np.asarray(v, dtype=float)
-    n = np.broadcast_to(np.array([0.0, 0.0, 1.0]), v.shape)
-    return impact(v, w, n, np.zeros_like(v), model.table, radius)
+    return impact(v, w, _UP, _STILL, model.table, radius)

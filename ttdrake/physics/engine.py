@@ -22,6 +22,11 @@ Kinds (and what their condition and response are):
 - MARK: a plane with no physics; with TERMINAL it ends the call, else its first crossing is only
   recorded.
 
+The flight ODE (``_accel``), its RK4 step (``rk4``) and the impact law (``impact_law``) here are
+the library's only copy of the ball physics: ``flight.py`` and ``bounce.py`` are the numpy-array
+API over them (the row kernels ``accel_rows``, ``rk4_rows``, ``impact_rows``); the tests keep an
+independent numpy oracle (tests/physics/reference_physics.py).
+
 Units SI, frame T throughout.
 
 Every compiled function that calls ``fly`` lives in this file: numba's cache is invalidated per
@@ -97,8 +102,9 @@ def rk4(px, py, pz, vx, vy, vz, wx, wy, wz, h, kd, km, g):
 @njit(cache=True)
 def impact_law(vx, vy, vz, wx, wy, wz, nx, ny, nz, vsx, vsy, vsz, e, mu, k, r):
     """The impact law of bounce.py on floats: velocity v and spin w of the ball meeting a surface
-    of normal n moving at vs; returns (v', w') as 6 floats. The one compiled copy: ``impact``
-    here and the estimators' table bounce (``estimation.flight_kernels.table_bounce``) call it."""
+    of normal n moving at vs; returns (v', w') as 6 floats. The library's one copy: ``impact``
+    here, ``bounce.impact`` / ``bounce.table_bounce`` (through ``impact_rows``) and the
+    estimators' table bounce (``estimation.flight_kernels.table_bounce``) call it."""
     ux, uy, uz = vx - vsx, vy - vsy, vz - vsz
     un = ux * nx + uy * ny + uz * nz
     utx, uty, utz = ux - un * nx, uy - un * ny, uz - un * nz
@@ -133,6 +139,54 @@ def impact(v, w, n, vs, e, mu, k, r):
     )
     v[0], v[1], v[2] = q[0], q[1], q[2]
     w[0], w[1], w[2] = q[3], q[4], q[5]
+
+
+# ---- row kernels: the numpy API of flight.py and bounce.py ----------------------------------
+# Arrays (n, 3) float64, C-contiguous; one row per ball. They call the scalar functions above, so
+# the library has one copy of the flight ODE, RK4 and the impact law.
+
+
+def as_rows(*arrays):
+    """Broadcast (..., 3) arrays together; returns (the broadcast shape, a list of C-contiguous
+    (n, 3) float64 copies) for the row kernels. Reshape their results back to that shape."""
+    full = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64) for a in arrays))
+    shape = full[0].shape
+    if shape[-1:] != (3,):
+        raise ValueError(f"expected arrays of shape (..., 3), got the broadcast shape {shape}")
+    return shape, [np.ascontiguousarray(a.reshape(-1, 3)) for a in full]
+
+
+@njit(cache=True)
+def accel_rows(V, W, kd, km, g, out):
+    """Flight acceleration (m/s^2) of each row's velocity V[i] and spin W[i] into out[i]."""
+    for i in range(V.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = _accel(
+            V[i, 0], V[i, 1], V[i, 2], W[i, 0], W[i, 1], W[i, 2], kd, km, g
+        )
+
+
+@njit(cache=True)
+def rk4_rows(P, V, W, h, kd, km, g, P_out, V_out):
+    """One ``rk4`` step of length h (s) per row; the new state into P_out, V_out."""
+    for i in range(P.shape[0]):
+        q = rk4(
+            P[i, 0], P[i, 1], P[i, 2], V[i, 0], V[i, 1], V[i, 2],
+            W[i, 0], W[i, 1], W[i, 2], h, kd, km, g,
+        )  # fmt: skip
+        P_out[i, 0], P_out[i, 1], P_out[i, 2] = q[0], q[1], q[2]
+        V_out[i, 0], V_out[i, 1], V_out[i, 2] = q[3], q[4], q[5]
+
+
+@njit(cache=True)
+def impact_rows(V, W, N, VS, e, mu, k, r, V_out, W_out):
+    """``impact_law`` per row (surface normal N[i], surface velocity VS[i]) into V_out, W_out."""
+    for i in range(V.shape[0]):
+        q = impact_law(
+            V[i, 0], V[i, 1], V[i, 2], W[i, 0], W[i, 1], W[i, 2],
+            N[i, 0], N[i, 1], N[i, 2], VS[i, 0], VS[i, 1], VS[i, 2], e, mu, k, r,
+        )  # fmt: skip
+        V_out[i, 0], V_out[i, 1], V_out[i, 2] = q[0], q[1], q[2]
+        W_out[i, 0], W_out[i, 1], W_out[i, 2] = q[3], q[4], q[5]
 
 
 @njit(cache=True, inline="always")

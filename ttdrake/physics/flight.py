@@ -2,9 +2,11 @@
 
     dv/dt = -k_D |v| v + k_M (w x v) - g e_z,    dp/dt = v,    w constant in flight.
 
-Integrated with the classic 4th-order Runge-Kutta method. These numpy functions are the
-reference and the API for estimators; the batched, event-locating kernels in ``engine.py`` use
-the same formulas compiled with numba.
+Integrated with the classic 4th-order Runge-Kutta method. The formulas live in ``engine.py``
+(``_accel``, ``rk4``, compiled with numba), the library's one copy, which the batched,
+event-locating flights use too; ``acceleration`` and ``rk4_step`` here are the numpy-array API
+over them (any broadcastable (..., 3) arrays, one compiled loop over the rows). The tests'
+independent numpy oracle is tests/physics/reference_physics.py.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ttdrake.physics import engine
 from ttdrake.physics.table import BALL_MASS
 
 # Force constants (FACTS.md): K_D = 3.8e-4 kg/m and K_M = 4.86e-6 kg from the group's later public
@@ -44,31 +47,27 @@ class FlightParams:
 
 
 def acceleration(v: np.ndarray, w: np.ndarray, params: FlightParams) -> np.ndarray:
-    """Ball acceleration (..., 3) in frame T for velocities v and spins w (..., 3)."""
-    v = np.asarray(v, dtype=float)
-    w = np.asarray(w, dtype=float)
-    speed = np.linalg.norm(v, axis=-1, keepdims=True)
-    a = -params.k_drag * speed * v + params.k_magnus * np.cross(w, v)
-    a[..., 2] -= params.gravity
-    return a
+    """Ball acceleration (m/s^2, frame T) for velocities v (m/s) and spins w (rad/s), arrays
+    (..., 3) that broadcast together; the result has the broadcast shape."""
+    shape, (V, W) = engine.as_rows(v, w)
+    a = np.empty_like(V)
+    kd, km, g = float(params.k_drag), float(params.k_magnus), float(params.gravity)
+    engine.accel_rows(V, W, kd, km, g, a)
+    return a.reshape(shape)
 
 
 def rk4_step(
     p: np.ndarray, v: np.ndarray, w: np.ndarray, dt: float, params: FlightParams
 ) -> tuple[np.ndarray, np.ndarray]:
-    """One RK4 step of length dt (s) for positions p and velocities v (..., 3); w is constant."""
-    p = np.asarray(p, dtype=float)
-    v = np.asarray(v, dtype=float)
-    k1v = acceleration(v, w, params)
-    v2 = v + 0.5 * dt * k1v
-    k2v = acceleration(v2, w, params)
-    v3 = v + 0.5 * dt * k2v
-    k3v = acceleration(v3, w, params)
-    v4 = v + dt * k3v
-    k4v = acceleration(v4, w, params)
-    p_next = p + dt / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
-    v_next = v + dt / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
-    return p_next, v_next
+    """One RK4 step of length dt (s) for positions p (m) and velocities v (m/s); the spin w
+    (rad/s) is constant. p, v, w are (..., 3) arrays that broadcast together; both results have
+    the broadcast shape."""
+    shape, (P, V, W) = engine.as_rows(p, v, w)
+    p_next, v_next = np.empty_like(P), np.empty_like(V)
+    # floats: an int parameter (FlightParams(gravity=0)) would compile another specialisation
+    kd, km, g = float(params.k_drag), float(params.k_magnus), float(params.gravity)
+    engine.rk4_rows(P, V, W, float(dt), kd, km, g, p_next, v_next)
+    return p_next.reshape(shape), v_next.reshape(shape)
 
 
 def integrate(
