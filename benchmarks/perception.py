@@ -1,6 +1,6 @@
 """Perception benchmark: the stereo chain on Drake-rendered sequences of incoming balls.
 
-For each sequence (seeded): a ground-truth incoming ball (``ground_truth.sample_incoming``),
+For each sequence (seeded): a ground-truth incoming ball (``incoming.sample_incoming``),
 rendered by two RgbdSensors (VTK, EGL) at the camera rate, degraded on the image (motion blur,
 lens distortion, sensor noise, dropped frames), with distractors in part of the frames (a second
 orange ball lying still, a skin-coloured hand-like blob moving by the table). The chain (ROI
@@ -42,7 +42,6 @@ import numpy as np  # noqa: E402
 
 from ttdrake.estimation.camera_model import default_stereo_rig  # noqa: E402
 from ttdrake.estimation.detection import DetectorConfig, detect  # noqa: E402
-from ttdrake.estimation.ground_truth import sample_incoming  # noqa: E402
 from ttdrake.estimation.hit_prediction import predict_hit  # noqa: E402
 from ttdrake.estimation.image_effects import (  # noqa: E402
     ImageEffectsConfig,
@@ -58,6 +57,7 @@ from ttdrake.estimation.triangulation import (  # noqa: E402
 )
 from ttdrake.learning.run_log import write_text_atomic  # noqa: E402
 from ttdrake.physics.table import BALL_RADIUS  # noqa: E402
+from ttdrake.scenarios.incoming import sample_incoming  # noqa: E402
 from ttdrake.systems.camera_sim import HIDDEN, SceneRenderer  # noqa: E402
 
 PREDICTION_LEAD_S = 0.100  # s, the last prediction used is made at least this long before impact

@@ -7,8 +7,8 @@ inside a line bounces even when the step ends off the table, and one landing 1 c
 not even when the step ends over the table. Each case starts the step 2 % of a step before the
 contact, the worst phase. The copies are ``reference_flight.step_with_bounce`` (the tests'
 numpy references of the EKF and the hit prediction), ``kernels.step_with_bounce`` (compiled EKF,
-hit prediction and search windows) and ``ground_truth.simulate_flight`` (the perception tests'
-ground truth).
+hit prediction and search windows) and ``incoming.fly_incoming`` (the perception tests' ground
+truth, flown by the engine itself: the check is that it reports the located contact).
 """
 
 from __future__ import annotations
@@ -21,7 +21,6 @@ from references import predict_hit_reference
 from ttdrake.estimation import kernels as kn
 from ttdrake.estimation.camera_model import default_stereo_rig
 from ttdrake.estimation.ekf import BallEKF
-from ttdrake.estimation.ground_truth import simulate_flight
 from ttdrake.estimation.hit_prediction import predict_hit
 from ttdrake.estimation.triangulation import camera_rows
 from ttdrake.physics import engine
@@ -30,6 +29,7 @@ from ttdrake.physics.config import PhysicsConfig
 from ttdrake.physics.flight import FlightParams
 from ttdrake.physics.simulate import fly_to_plane
 from ttdrake.physics.table import BALL_RADIUS, HIT_PLANE_X, TABLE_LENGTH, TABLE_WIDTH
+from ttdrake.scenarios.incoming import fly_incoming
 
 PARAMS = FlightParams()
 CONFIG = PhysicsConfig(bounce=REALISTIC)
@@ -123,7 +123,8 @@ def test_kernel_step_decides_at_the_contact_point(line, offset, dt):
 def test_ground_truth_flight_decides_at_the_contact_point(line, offset, dt):
     p, v, p_c = _case(line, offset, dt)
     bounced, _, t_c = _engine(p, v, dt)
-    traj = simulate_flight(p, v, SPIN, PARAMS, REALISTIC, dt=dt, t_max=dt, x_end=-np.inf)
+    world = PhysicsConfig(bounce=REALISTIC, step=dt)
+    traj = fly_incoming(np.r_[p, v, SPIN], world, t_max=dt, plane_x=-100.0)  # one step
     assert (not np.isnan(traj.t_bounce)) == bounced
     if bounced:
         assert traj.t_bounce == pytest.approx(t_c, abs=1e-9)

@@ -27,17 +27,18 @@ import pytest
 from ttdrake.estimation.camera_model import StereoRig, default_stereo_rig
 from ttdrake.estimation.detection import Detection
 from ttdrake.estimation.ekf import BallEKF, EkfConfig
-from ttdrake.estimation.ground_truth import BallTrajectory, sample_incoming, simulate_flight
 from ttdrake.estimation.spin_fit import SPIN_PRIOR_SIGMA, SpinFitConfig, fit_spin
 from ttdrake.estimation.triangulation import DETECTOR_ERROR_RMS_PX, TriangulationConfig, triangulate
 from ttdrake.physics.bounce import REALISTIC
 from ttdrake.physics.config import PhysicsConfig
 from ttdrake.physics.flight import FlightParams
+from ttdrake.scenarios.incoming import BallTrajectory, fly_incoming, sample_incoming
 from ttdrake.scenarios.recorded import RecordedConfig, RecordedRallies
 
 RIG = default_stereo_rig(640, 512)  # the simulation's default cameras
 RIG_FULL = default_stereo_rig()  # the cameras' full 1280 x 1024 px: the tightest measurements
 PARAMS = FlightParams()
+WORLD = PhysicsConfig(flight=PARAMS, bounce=REALISTIC)  # the flights' world
 TRI = TriangulationConfig()  # the detector's measured error on the exact rig
 OLD = EkfConfig(spin_sigma=0.0)  # the former process noise: 0.15 m/s^2 and 0.08 m/s only
 NEW = EkfConfig()
@@ -173,7 +174,7 @@ def track(
 @functools.lru_cache(maxsize=4)
 def simulated_flights(n: int, seed: int) -> tuple[BallTrajectory, ...]:
     rng = np.random.default_rng(seed)
-    return tuple(sample_incoming(rng, PARAMS, REALISTIC, max_spin=120.0) for _ in range(n))
+    return tuple(sample_incoming(rng, WORLD, max_spin=120.0) for _ in range(n))
 
 
 @functools.lru_cache(maxsize=4)
@@ -184,7 +185,7 @@ def recorded_flights(path: str, n: int, seed: int) -> tuple[BallTrajectory, ...]
     rng = np.random.default_rng(seed)
     out = []
     for s in starts[rng.choice(len(starts), 2 * n, replace=False)]:
-        traj = simulate_flight(s[:3], s[3:6], s[6:9], PARAMS, REALISTIC)
+        traj = fly_incoming(s, WORLD)
         if np.isfinite(traj.t_hit) and np.isfinite(traj.t_bounce):
             out.append(traj)
         if len(out) == n:

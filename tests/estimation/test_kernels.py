@@ -18,7 +18,6 @@ from ttdrake.estimation import kernels as kn
 from ttdrake.estimation.camera_model import default_stereo_rig
 from ttdrake.estimation.detection import Detection
 from ttdrake.estimation.ekf import BallEKF
-from ttdrake.estimation.ground_truth import sample_incoming
 from ttdrake.estimation.hit_prediction import predict_hit
 from ttdrake.estimation.spin_fit import SpinFitConfig, fit_spin
 from ttdrake.estimation.triangulation import (
@@ -32,6 +31,7 @@ from ttdrake.physics.config import PhysicsConfig
 from ttdrake.physics.flight import FlightParams
 from ttdrake.physics.simulate import fly_to_plane
 from ttdrake.physics.table import HIT_PLANE_X
+from ttdrake.scenarios.incoming import sample_incoming
 
 RIG = default_stereo_rig(640, 512)
 

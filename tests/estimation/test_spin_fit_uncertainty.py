@@ -5,7 +5,7 @@ data cannot tell (a short window, noisy positions), where the unweighted fit too
 spin and was worse than that guess.
 
 Flights: the opponent's topspin drives of the play scenarios (``DriveLaunch``: topspin 20 to
-90 rad/s, side spin up to 40 rad/s) flown with drag and Magnus (``simulate_flight``) until the
+90 rad/s, side spin up to 40 rad/s) flown with drag and Magnus (``fly_incoming``) until the
 bounce, and the recorded rallies' states (skipped where the data are absent, a failure under CI).
 Positions at 150 fps with Gaussian noise per axis; errors are of the spin component across the
 velocity (the only one that acts on the flight).
@@ -19,15 +19,16 @@ import numpy as np
 import pytest
 from references import fit_spin_reference
 
-from ttdrake.estimation.ground_truth import BallTrajectory, simulate_flight
 from ttdrake.estimation.spin_fit import SpinFitConfig, fit_spin, residual_chi2_per_dof
 from ttdrake.physics.bounce import REALISTIC
 from ttdrake.physics.config import PhysicsConfig
 from ttdrake.physics.flight import FlightParams
+from ttdrake.scenarios.incoming import BallTrajectory, fly_incoming
 from ttdrake.scenarios.play import DriveLaunch
 from ttdrake.scenarios.recorded import RecordedConfig, RecordedRallies
 
 PARAMS = FlightParams()
+WORLD = PhysicsConfig(flight=PARAMS, bounce=REALISTIC)  # the flights' world
 OLD = SpinFitConfig(noise_from_residuals=False)  # the former fit: position noise fixed at 2 mm
 NEW = SpinFitConfig()
 NEES_BAND = (1.18, 4.73)  # median of chi-square(3) is 2.37: half to twice that
@@ -36,9 +37,7 @@ NEES_BAND = (1.18, 4.73)  # median of chi-square(3) is 2.37: half to twice that
 @functools.lru_cache(maxsize=4)
 def drive_flights(n: int, seed: int) -> tuple[BallTrajectory, ...]:
     starts = DriveLaunch().draw(np.random.default_rng(seed), np.zeros(n))
-    return tuple(
-        simulate_flight(s[:3], s[3:6], s[6:9], PARAMS, REALISTIC, t_max=0.4) for s in starts
-    )
+    return tuple(fly_incoming(s, WORLD, t_max=0.4) for s in starts)
 
 
 @functools.lru_cache(maxsize=2)
@@ -46,13 +45,15 @@ def recorded_flights(path: str, n: int, seed: int) -> tuple[BallTrajectory, ...]
     pool = RecordedRallies(RecordedConfig(path=path), physics=PhysicsConfig.named("realistic"))
     starts = pool.pool_record
     pick = starts[np.random.default_rng(seed).choice(len(starts), n, replace=False)]
-    return tuple(simulate_flight(s[:3], s[3:6], s[6:9], PARAMS, REALISTIC, t_max=0.4) for s in pick)
+    return tuple(fly_incoming(s, WORLD, t_max=0.4) for s in pick)
 
 
 def _window(traj: BallTrajectory, n_points: int) -> np.ndarray:
     """Frame times (s) from the flight's start, before its first contact, at most n_points."""
-    t_end = traj.t_bounce - 0.005 if np.isfinite(traj.t_bounce) else traj.t[-1]
-    return np.arange(0.0, t_end, 1.0 / 150.0)[:n_points]
+    t_c = traj.t_first_contact  # a drive may clip the net before it bounces
+    t_end = t_c - 0.005 if np.isfinite(t_c) else traj.t[-1]
+    t = np.arange(n_points) / 150.0
+    return t[t <= t_end]  # a flight without contact: up to its end, 0.4 s, included
 
 
 def fit_errors(flights, cfg, noise_m, n_points, seed, truth_params=None):
@@ -63,7 +64,9 @@ def fit_errors(flights, cfg, noise_m, n_points, seed, truth_params=None):
     out = []
     for traj in flights:
         if truth_params is not None:
-            traj = simulate_flight(traj.p[0], traj.v[0], traj.w[0], truth_params, t_max=0.4)
+            traj = fly_incoming(
+                traj.start, PhysicsConfig(flight=truth_params, bounce=REALISTIC), t_max=0.4
+            )
         t = _window(traj, n_points)
         y = np.array([traj.state(s)[0] for s in t]) + rng.normal(0.0, noise_m, (len(t), 3))
         fit = fit_spin(t, y, PARAMS, cfg)

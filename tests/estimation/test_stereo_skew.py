@@ -11,11 +11,11 @@ import pytest
 
 from ttdrake.estimation.camera_model import default_stereo_rig
 from ttdrake.estimation.detection import Detection
-from ttdrake.estimation.ground_truth import sample_incoming
 from ttdrake.estimation.hit_prediction import HitPrediction, predict_hit
 from ttdrake.estimation.stereo_sync import CameraFrame, StereoSyncConfig, synchronise
 from ttdrake.estimation.tracker import BallTracker
 from ttdrake.estimation.triangulation import TriangulationConfig, triangulate
+from ttdrake.scenarios.incoming import sample_incoming
 
 FPS = 150.0
 PERIOD = 1.0 / FPS

@@ -9,10 +9,10 @@ import pytest
 
 from ttdrake.estimation.camera_model import default_stereo_rig
 from ttdrake.estimation.detection import Detection
-from ttdrake.estimation.ground_truth import sample_incoming
 from ttdrake.estimation.hit_prediction import predict_hit
 from ttdrake.estimation.tracker import BallTracker, TrackerConfig
 from ttdrake.estimation.triangulation import TriangulationConfig, triangulate
+from ttdrake.scenarios.incoming import sample_incoming
 
 PIXEL_SIGMA = 0.2  # px, light detection noise per axis
 

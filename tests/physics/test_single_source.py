@@ -13,15 +13,16 @@ import pytest
 from ttdrake.config.controller import ControllerConfig
 from ttdrake.estimation.camera_model import default_stereo_rig
 from ttdrake.estimation.ekf import BallEKF
-from ttdrake.estimation.ground_truth import sample_incoming
 from ttdrake.estimation.hit_prediction import predict_hit
 from ttdrake.estimation.tracker import BallTracker
 from ttdrake.learning.env import EnvConfig, make_problem
 from ttdrake.physics import flight
+from ttdrake.physics.bounce import REALISTIC
 from ttdrake.physics.config import PhysicsConfig
 from ttdrake.physics.flight import FlightParams
 from ttdrake.physics.simulate import fly_to_plane
 from ttdrake.physics.table import HIT_PLANE_X
+from ttdrake.scenarios.incoming import sample_incoming
 
 K0 = flight.DEFAULT_K_DRAG
 K1 = 1.3 * K0  # the changed constant
@@ -54,7 +55,11 @@ def _hit(params: FlightParams) -> np.ndarray:
 
 def _incoming(params: FlightParams | None) -> np.ndarray:
     rng = np.random.default_rng(4)
-    traj = sample_incoming(rng) if params is None else sample_incoming(rng, params)
+    traj = (
+        sample_incoming(rng)
+        if params is None
+        else sample_incoming(rng, PhysicsConfig(params, REALISTIC))
+    )
     return np.r_[traj.t_hit, traj.t_bounce, traj.p[-1], traj.v[-1]]
 
 

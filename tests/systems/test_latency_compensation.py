@@ -21,7 +21,6 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
 from ttdrake.estimation.camera_model import default_stereo_rig
 from ttdrake.estimation.detection import Detection
-from ttdrake.estimation.ground_truth import BallTrajectory, sample_incoming
 from ttdrake.estimation.triangulation import TriangulationConfig
 from ttdrake.hardware.latency import LatencyConfig
 from ttdrake.kinematics.planner import (
@@ -32,6 +31,7 @@ from ttdrake.kinematics.planner import (
     racket_target,
 )
 from ttdrake.kinematics.robot import Q_READY, QDD_MAX, build_robot_model
+from ttdrake.scenarios.incoming import BallTrajectory, sample_incoming
 from ttdrake.systems.perception import BallEstimatorSystem, HitPredictorSystem, TriangulatorSystem
 from ttdrake.systems.stroke_planner import StrokePlannerSystem
 

@@ -11,8 +11,8 @@ from pydrake.systems.analysis import Simulator  # noqa: E402
 from pydrake.systems.framework import DiagramBuilder  # noqa: E402
 
 from ttdrake.estimation.camera_model import default_stereo_rig  # noqa: E402
-from ttdrake.estimation.ground_truth import sample_incoming  # noqa: E402
 from ttdrake.estimation.image_effects import ImageEffectsConfig  # noqa: E402
+from ttdrake.scenarios.incoming import sample_incoming  # noqa: E402
 from ttdrake.systems.camera_sim import add_simulated_cameras  # noqa: E402
 from ttdrake.systems.perception import add_perception  # noqa: E402
 

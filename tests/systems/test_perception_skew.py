@@ -15,10 +15,10 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
 from ttdrake.estimation.camera_model import default_stereo_rig
 from ttdrake.estimation.detection import Detection
-from ttdrake.estimation.ground_truth import sample_incoming
 from ttdrake.estimation.hit_prediction import predict_hit
 from ttdrake.estimation.tracker import BallTracker
 from ttdrake.estimation.triangulation import TriangulationConfig
+from ttdrake.scenarios.incoming import sample_incoming
 from ttdrake.systems.perception import add_perception
 
 FPS = 150.0
