@@ -3,9 +3,10 @@ forearm made 30 mm longer, in place) reaches the chain, the closed-form FK/IK, t
 the emulator's flange pose, the MultibodyPlant (its URDF joints are written from the table when
 it is loaded), the collision screen's compiled kernel and the stroke planner. Each is checked
 against the changed table (equal) and, where it matters, against the old one (different), so a
-consumer holding its own copy fails here. The racket mount reaches the fence the same way; the
-plant reads it from models/racket.sdf, which tests/kinematics/test_kr6_description.py checks
-against the description (checked, not generated)."""
+consumer holding its own copy fails here. The racket mount reaches the fence and the plant the
+same way (the plant welds the racket's centre at the description's mount when it is loaded; the
+collision screen reads that weld); models/racket.sdf's own bracket frame is checked against the
+description by tests/kinematics/test_kr6_description.py, for tools that load the file alone."""
 
 from __future__ import annotations
 
@@ -64,12 +65,18 @@ def test_the_joint_table_reaches_every_consumer(changed):
             np.testing.assert_allclose(p_K, origins[i], atol=1e-12)
 
 
-def test_the_racket_mount_reaches_the_fence(changed):
+def test_the_racket_mount_reaches_the_fence_and_the_plant(changed):
     q = Q[0]
     origins, R_K6 = kr6.joint_chain(q)
     np.testing.assert_array_equal(kr6_limits.WorkspaceFence().p_6R, kr6.p_6R)
     expected = origins[5] + R_K6 @ kr6.p_6R
     np.testing.assert_allclose(kr6_limits.forward_kinematics(q)["p_KR"], expected, atol=1e-12)
+    # the loaded plant: its racket centre in the flange frame is the changed mount
+    model = build_robot_model(with_table=False)
+    X_6R = model.X_TF(q, "link_6").inverse().multiply(model.X_TF(q, "racket_centre"))
+    np.testing.assert_allclose(X_6R.translation(), kr6.p_6R, atol=1e-12)
+    np.testing.assert_allclose(X_6R.rotation().matrix(), kr6.R_6R, atol=1e-12)
+    assert abs(X_6R.translation()[2] - (kr6.p_6R[2] - 0.01)) > 0.009  # not the old mount
 
 
 def test_the_collision_kernel_and_the_planner_follow(changed):

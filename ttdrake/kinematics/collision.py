@@ -36,8 +36,8 @@ _SPHERE_STEP = 0.04  # m, largest spacing of cover spheres along a geometry
 def body_poses_K(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Poses of link_1 .. link_6 and the racket link in the base frame K for joint angles q
     (N, 6): rotations (N, 7, 3, 3) and origins (N, 7, 3), from the one joint table
-    (``kr6.link_frames``). The racket link H is welded to the flange with X_6H = identity
-    (models/racket.sdf)."""
+    (``kr6.link_frames``). The racket's entry is the flange's: the screen writes the racket's
+    covers in the flange frame 6 (through the plant's weld X_6H, the description's mount)."""
     q = np.atleast_2d(np.asarray(q, float))
     R = np.empty((len(q), 7, 3, 3))
     p = np.empty((len(q), 7, 3))
@@ -94,6 +94,13 @@ class CollisionScreen:
         plant, inspector = model.plant, model.query_object(np.zeros(6)).inspector()
         moving = {plant.GetBodyByName(n).index(): i for i, n in enumerate(MOVING_BODIES)}
         self._X_TK = model.X_TK.GetAsMatrix4()
+        # the racket link H in the flange frame: the weld at the description's mount
+        racket = plant.GetBodyByName("racket")
+        self._X_6H = (
+            racket.body_frame()
+            .CalcPose(model.plant_context, plant.GetFrameByName("link_6"))
+            .GetAsMatrix4()
+        )
         # the joint table when the screen is built (the model was loaded from it: _check_fk)
         self._offsets = np.array(JOINT_ORIGINS, dtype=float)
         caps_of: dict = {}  # geometry id -> indices into the capsule arrays
@@ -106,6 +113,8 @@ class CollisionScreen:
             shape = inspector.GetShape(gid)
             X_BG = inspector.GetPoseInFrame(gid).GetAsMatrix4()
             if body.index() in moving:
+                if body.index() == racket.index():
+                    X_BG = self._X_6H @ X_BG  # the racket's covers ride on the flange frame
                 caps = cover_capsules(shape, X_BG)
                 caps_of[gid] = np.arange(len(cap_r), len(cap_r) + len(caps))
                 for e0, e1, r in caps:
@@ -183,6 +192,8 @@ class CollisionScreen:
         R, p = self._poses_T(q[None])
         for i, name in enumerate(MOVING_BODIES):
             X = self.model.X_TF(q, name).GetAsMatrix4()
+            if name == "racket":
+                X = X @ np.linalg.inv(self._X_6H)  # the flange pose the racket's covers use
             if not (np.allclose(X[:3, :3], R[0, i], atol=1e-9) and np.allclose(X[:3, 3], p[0, i])):
                 raise RuntimeError(f"the joint table's chain disagrees with the plant at {name}")
 

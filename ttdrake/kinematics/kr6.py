@@ -2,10 +2,11 @@
 simulated plant share, written once: the joint table (origins, axes), the joint limits, the
 ready pose, the racket mount on the A6 flange, and the forward kinematics chained from them.
 
-models/kr6r900sixx.urdf and models/racket.sdf carry the same numbers for Drake's
-MultibodyPlant; tests/kinematics/test_kr6_description.py checks them against this module (the
-URDF's joint origins, axes and limits, the racket weld, and the chain's points against the
-plant's frames), so a changed constant in one place fails there.
+Drake's MultibodyPlant is built from these values when it is loaded (``urdf_text`` writes the
+URDF's joints; ``robot.add_robot_model`` welds the racket's centre at R_6R, p_6R), and
+tests/kinematics/test_kr6_single_source.py changes them in place and finds every consumer
+following. The files models/kr6r900sixx.urdf and models/racket.sdf carry the same numbers for
+tools that load them alone; tests/kinematics/test_kr6_description.py keeps them equal.
 
 pydrake-free on purpose: the RSI emulator imports it and must start quickly in its own process.
 ``ttdrake.kinematics.robot`` documents why these values were chosen (base pose, racket pitch,

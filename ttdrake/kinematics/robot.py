@@ -103,6 +103,7 @@ from ttdrake.kinematics.kr6 import (  # noqa: F401 (re-exported: the one KR6 des
     p_6R,
     urdf_text,
 )
+from ttdrake.kinematics import kr6
 from ttdrake.models import model_path
 from ttdrake.physics.table import TABLE_HEIGHT
 
@@ -122,9 +123,10 @@ X_TK = RigidTransform(RotationMatrix(), np.array([BASE_X, 0.0, BASE_Z]))
 _CELL_X_TK = X_TK  # the cell's base pose, for the functions whose X_TK argument shadows it
 PEDESTAL_SIZE = (0.40, 0.40)  # m, footprint of the pedestal box under the base (x_K, y_K)
 
-# Ready pose (choose, see the module docstring) and the racket frame on the flange, X_6R (the
-# weld in racket.sdf, its bracket frame and racket_centre): written once in kinematics/kr6.py,
-# which the RSI emulator and guard import without pydrake. A test checks them against the URDF.
+# Ready pose (choose, see the module docstring) and the racket frame on the flange, X_6R:
+# written once in kinematics/kr6.py, which the RSI emulator and guard import without pydrake.
+# add_robot_model welds the racket's centre at X_6R; racket.sdf's own bracket frame agrees (a
+# test checks it, for tools that load the file alone).
 
 
 @dataclass
@@ -234,7 +236,12 @@ def add_robot_model(
     (racket,) = parser.AddModels(str(model_path("racket.sdf")))
     plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("base_link", robot), X_TK)
     _add_pedestal(plant, X_TK)
-    plant.WeldFrames(plant.GetFrameByName("link_6", robot), plant.GetFrameByName("racket", racket))
+    # The racket's centre at the description's mount X_6R (kinematics/kr6.py, read now): the
+    # SDF gives the racket's shape about that frame, the mount comes from the one source.
+    X_6R = RigidTransform(RotationMatrix(kr6.R_6R), kr6.p_6R)
+    plant.WeldFrames(
+        plant.GetFrameByName("link_6", robot), plant.GetFrameByName("racket_centre", racket), X_6R
+    )
     table = None
     if with_table:
         (table,) = parser.AddModels(str(model_path("table.sdf")))
