@@ -92,6 +92,7 @@ from pydrake.multibody.plant import (
 from pydrake.multibody.tree import Frame, JacobianWrtVariable, ModelInstanceIndex
 from pydrake.systems.framework import Context, Diagram, DiagramBuilder
 
+from ttdrake.kinematics import kr6
 from ttdrake.kinematics.kr6 import (  # noqa: F401 (re-exported: the one KR6 description)
     Q_MAX,
     Q_MIN,
@@ -103,7 +104,6 @@ from ttdrake.kinematics.kr6 import (  # noqa: F401 (re-exported: the one KR6 des
     p_6R,
     urdf_text,
 )
-from ttdrake.kinematics import kr6
 from ttdrake.models import model_path
 from ttdrake.physics.table import TABLE_HEIGHT
 
