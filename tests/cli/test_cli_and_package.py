@@ -143,3 +143,28 @@ def test_learn_rejects_unknown_config_keys(tmp_path):
         "ttdrake learn: --set: learning.agent.hiden: unknown field of AprgConfig; did you mean "
         "'hidden'? known: " + ", ".join(sorted(f.name for f in fields(AprgConfig)))
     ]
+
+
+def test_learn_runs_the_full_model_prior_in_the_mismatched_world(tmp_path):
+    """The full-model prior and the mismatched world from the command line (``--set``): the
+    agent file carries the critic and its fitted constants, the resolved config the world."""
+    out = tmp_path / "model"
+    sets = ["critic_model=paper", "warmup=0", "critic_steps=5", "model_fit_every=2"]
+    sets.append("world.mismatch=mismatched")
+    argv = ["learn", "--bounce", "paper", "--episodes", "4", "--record", "0", "--out", str(out)]
+    for s in sets:
+        argv += ["--set", s]
+    assert main(argv) == 0
+    from ttdrake.config.scenario import load_scenario
+    from ttdrake.learning.aprg import AprgAgent
+
+    assert load_scenario(out / "config.yaml").world.mismatch == "mismatched"
+    agent = AprgAgent.load(out / "agent.pt")
+    assert agent.config.critic_model == "paper" and agent.episodes_seen == 4
+    assert agent.model is not None and not (agent.model.theta == agent.model.theta0).all()
+
+
+def test_simulate_refuses_a_mismatched_world(tmp_path, capsys):
+    argv = ["simulate", "--episodes", "1", "--no-record", "--out", str(tmp_path)]
+    assert main([*argv, "--set", "world.mismatch=mismatched"]) == 2
+    assert "world.mismatch" in capsys.readouterr().err

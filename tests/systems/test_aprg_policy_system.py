@@ -42,17 +42,22 @@ def trained_agent(seed):
     return agent
 
 
-def test_policy_runs_once_per_new_prediction_and_swaps_weights():
-    agent = trained_agent(0)
+def policy_on_stepped_prediction(agent):
+    """(simulator, policy, its context): the policy on ``SteppedPrediction`` and the goal
+    (2, 0) m."""
     builder = DiagramBuilder()
     pred = builder.AddSystem(SteppedPrediction())
     goal = builder.AddSystem(ConstantVectorSource(np.array([2.0, 0.0])))
     policy = builder.AddSystem(AprgPolicy(agent, period=0.01))
     builder.Connect(pred.get_output_port(), policy.GetInputPort("hit_prediction"))
     builder.Connect(goal.get_output_port(), policy.GetInputPort("goal"))
-    diagram = builder.Build()
-    sim = Simulator(diagram)
-    ctx = policy.GetMyContextFromRoot(sim.get_context())
+    sim = Simulator(builder.Build())
+    return sim, policy, policy.GetMyContextFromRoot(sim.get_context())
+
+
+def test_policy_runs_once_per_new_prediction_and_swaps_weights():
+    agent = trained_agent(0)
+    sim, policy, ctx = policy_on_stepped_prediction(agent)
     stroke0 = policy.GetOutputPort("stroke").Eval(ctx)
     assert np.isnan(stroke0[9])  # no stroke before the first update
     sim.AdvanceTo(0.04)
@@ -118,3 +123,21 @@ def test_a_later_decision_moves_the_action_in_force_by_at_most_the_limit():
     assert np.any(np.abs(free[1:] - free[0]) > np.array(limit))  # the agent would move further
     for k in (1, 2):
         assert np.all(np.abs(limited[k] - limited[k - 1]) <= np.array(limit) + 1e-12)
+
+
+def test_the_policy_runs_an_agent_on_the_full_model_prior():
+    """An agent whose critic is the library's stroke physics (no ball seen yet) in the Drake
+    policy system: its action is the agent's, and it returns the ball (the model's own world)."""
+    from ttdrake.learning.problem import action_to_normalised
+    from ttdrake.physics.config import PhysicsConfig
+    from ttdrake.physics.stroke import stroke_outcome_from_action
+
+    agent = AprgAgent(AprgConfig(critic_model="paper", warmup=0, post_opt_radius=2.0, seed=2))
+    sim, policy, ctx = policy_on_stepped_prediction(agent)
+    sim.AdvanceTo(0.02)
+    action = policy.GetOutputPort("action").Eval(ctx)
+    np.testing.assert_allclose(action, agent.act(HIT, np.array([2.0, 0.0]), explore=False))
+    assert np.all(np.abs(action_to_normalised(action)) <= 1.0)
+    out = stroke_outcome_from_action(HIT[None], action[None], 2.0, PhysicsConfig())
+    assert out.returned[0]
+    assert np.linalg.norm(out.landing_point[0] - [2.0, 0.0]) < 0.05  # m

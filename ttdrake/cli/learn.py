@@ -125,8 +125,14 @@ def run(args: argparse.Namespace) -> int:
     dump_scenario(scenario, out / "config.yaml")  # the resolved configuration of this run
     agent = AprgAgent(config)
     critic = "model-prior critic" if config.critic_prior else "paper critic"
+    if config.critic_model:
+        critic = f"full-model prior ({config.critic_model} bounces) + residual critic"
+    mismatch = scenario.world.mismatch
+    world_text = f"{args.bounce} bounces, noise {args.noise}"
+    if mismatch != "none":
+        world_text += f", world {mismatch} (ttdrake.learning.worlds)"
     print(
-        f"APRG ({critic}) on '{args.scenario}' ({args.bounce} bounces, noise {args.noise}), "
+        f"APRG ({critic}) on '{args.scenario}' ({world_text}), "
         f"{args.episodes} balls, {config.warmup} warm-up; writing to {out}/",
         flush=True,
     )

@@ -107,6 +107,13 @@ def _check_closed_loop(scenario: Scenario) -> None:
             f"the closed loop places the arm at kinematics.robot.X_TK ({p_TK.tolist()} m, no "
             "rotation); another base pose is not wired into the plant and the planner yet",
         )
+    if scenario.world.mismatch != "none":
+        raise ConfigError(
+            WHERE,
+            "world.mismatch",
+            f"{scenario.world.mismatch!r} is a one-step world (ttdrake learn); the closed loop's "
+            "simulated plant does not model a mismatched world yet: use 'none'",
+        )
     if scenario.world.noise != "none":
         raise ConfigError(
             WHERE,

@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import functools
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,11 +40,21 @@ import torch
 from torch import nn
 
 from ttdrake.learning.buffer import ReplayBuffer
+from ttdrake.learning.critic_terms import (  # noqa: F401 (re-exported)
+    N_PRIOR_FEATURES,
+    PARAM_CENTRE,
+    PARAM_SCALE,
+    PriorTerms,
+    predicted_cost,
+    predicted_reward,
+    prior_features,
+    prior_features_from,
+    prior_state_terms,
+)
 from ttdrake.learning.determinism import EpisodeGenerators, one_torch_thread
+from ttdrake.learning.model_prior import ModelPrior, PriorFunction
 from ttdrake.learning.networks import EnsembleMLP, Layers, mlp  # noqa: F401 (re-exported)
 from ttdrake.learning.problem import (
-    ACTION_HIGH,
-    ACTION_LOW,
     GOAL_CENTRE,
     GOAL_SCALE,
     STATE_CENTRE,
@@ -62,13 +71,8 @@ from ttdrake.learning.recovery import (
     reinitialise,
     returned_from_params,
 )
-from ttdrake.learning.reward import HEIGHT_WEIGHT
 from ttdrake.learning.run_log import write_atomic
-from ttdrake.physics.table import BALL_RADIUS
 
-# Scaling of the critic's targets: (landing x - 2.2) / 0.5, landing y / 0.5, h / 0.3.
-PARAM_CENTRE = np.array([2.2, 0.0, 0.0])
-PARAM_SCALE = np.array([0.5, 0.5, 0.3])
 FILE_FORMAT = "ttdrake-aprg-1"
 # The agent's random streams within an episode: acting (warm-up and exploration noise) and
 # training (minibatches, goal jitter), each seeded by (seed, episode, stream).
@@ -89,6 +93,13 @@ class AprgConfig:
     # Also feed the critic a drag-free, elastic-racket estimate of the return (see
     # ``prior_features``): a model-driven variant, not the paper's. False: the paper's critic.
     critic_prior: bool = False
+    # The full-model prior (``ttdrake.learning.model_prior``): the critic is the library's stroke
+    # physics with this nominal bounce model ("paper" or "realistic") plus a learned residual;
+    # "" (off): the critic is the network alone.
+    critic_model: str = ""
+    # Refit the model's uncertain constants (racket contact, mount, observation offset) to the
+    # stored returns every this many balls (0: never, the nominal values throughout).
+    model_fit_every: int = 5
     critic_lr: float = 2e-3  # Adam learning rate of the critic
     actor_lr: float = 1e-3  # Adam learning rate of the actor
     weight_decay: float = 1e-5  # L2 on the critic's weights (AdamW)
@@ -142,124 +153,13 @@ class AprgConfig:
                 raise ValueError(f"AprgConfig.{name} must be > 0")
         if len(self.warmup_action) != 3 or not np.all(np.abs(self.warmup_action) <= 1.0):
             raise ValueError("AprgConfig.warmup_action must be 3 values in [-1, 1]")
-
-
-N_PRIOR_FEATURES = 5
-_GRAVITY = 9.81
-
-
-@dataclass(frozen=True)
-class _Constants:
-    """The numbers in ``prior_features`` and ``predicted_cost`` as tensors of one dtype, made
-    once: a Python float or numpy array in a torch expression becomes a new tensor on every call
-    and, on tensors of 3 elements, that costs more than the arithmetic. The results are those of
-    the literals to the bit: scaling by 0.5 is exact, so (a + 1) half_span = 0.5 (a + 1) (high -
-    low), and dividing by ``feature_scale`` = (5, 5, 5, 0.5, 0.5) is the formula's two divisions
-    in one."""
-
-    state_centre: torch.Tensor
-    state_scale: torch.Tensor
-    action_low: torch.Tensor
-    half_span: torch.Tensor
-    land_centre: torch.Tensor
-    feature_scale: torch.Tensor
-    param_centre: torch.Tensor
-    param_scale: torch.Tensor
-    one: torch.Tensor
-    two: torch.Tensor
-    gravity: torch.Tensor
-    eps_sqrt: torch.Tensor
-    eps_dist: torch.Tensor
-    height_weight: torch.Tensor
-    clip_lo: torch.Tensor
-    clip_hi: torch.Tensor
-
-
-@functools.cache
-def _constants(dtype: torch.dtype) -> _Constants:
-    def t(x: object) -> torch.Tensor:
-        return torch.tensor(x, dtype=dtype)
-
-    low = t(ACTION_LOW)
-    return _Constants(
-        state_centre=t(STATE_CENTRE),
-        state_scale=t(STATE_SCALE),
-        action_low=low,
-        half_span=0.5 * (t(ACTION_HIGH) - low),
-        land_centre=t([2.2, 0.0]),
-        feature_scale=t([5.0, 5.0, 5.0, 0.5, 0.5]),
-        param_centre=t(PARAM_CENTRE),
-        param_scale=t(PARAM_SCALE),
-        one=t(1.0),
-        two=t(2.0),
-        gravity=t(_GRAVITY),
-        eps_sqrt=t(1e-6),
-        eps_dist=t(1e-8),
-        height_weight=t(HEIGHT_WEIGHT),
-        clip_lo=t(-5.0),
-        clip_hi=t(5.0),
-    )
-
-
-# The action-independent part of the prior features: hitting point (x, y) in m, ball velocity in
-# m/s and 2 g (z - ball radius) in m^2/s^2, each (N, .), from ``prior_state_terms``.
-PriorTerms = tuple[torch.Tensor, torch.Tensor, torch.Tensor]
-
-
-def prior_features(s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
-    """A rough, differentiable model of the return, as extra critic inputs (N, 5).
-
-    From the scaled hitting state and the normalised action: the racket normal n(alpha, beta),
-    the paper's elastic racket bounce v' = v + 2 ((v_R - v) . n) n, and the drag-free ballistic
-    landing point of v' from the hitting point. Drag, Magnus, spin and the real bounce laws are
-    left for the network to learn as corrections. Returns v' / 5 m/s and (landing - (2.2, 0)) /
-    0.5 m, clipped to a few units so that wild actions do not produce huge inputs.
-    """
-    return prior_features_from(prior_state_terms(s), a)
-
-
-def prior_state_terms(s: torch.Tensor) -> PriorTerms:
-    """The part of ``prior_features`` that depends on the scaled state alone: computed once per
-    post-optimisation rather than once per step."""
-    k = _constants(s.dtype)
-    x = s * k.state_scale + k.state_centre
-    height = torch.clamp(x[..., 2:3] - BALL_RADIUS, min=0.0)
-    return x[..., 0:2], x[..., 3:6], 2.0 * _GRAVITY * height
-
-
-def prior_features_from(terms: PriorTerms, a: torch.Tensor) -> torch.Tensor:
-    """``prior_features`` of the normalised actions ``a`` from ``prior_state_terms(s)``."""
-    k = _constants(a.dtype)
-    p_xy, v, lift = terms
-    u = k.action_low + (a + k.one) * k.half_span
-    alpha, beta, speed = u.unbind(-1)
-    n = torch.stack(
-        [torch.cos(beta) * torch.cos(alpha), torch.cos(beta) * torch.sin(alpha), torch.sin(beta)],
-        -1,
-    )
-    zero = torch.zeros_like(speed)
-    v_r = torch.stack([speed, zero, zero], -1)
-    v_out = v + k.two * ((v_r - v) * n).sum(-1, keepdim=True) * n
-    vz = v_out[..., 2:3]
-    t_land = (vz + torch.sqrt(vz**2 + lift + k.eps_sqrt)) / k.gravity
-    land = p_xy + v_out[..., :2] * t_land
-    feats = torch.cat([v_out, land - k.land_centre], -1) / k.feature_scale
-    return torch.clamp(feats, k.clip_lo, k.clip_hi)
-
-
-def predicted_reward(params_scaled: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-    """R(Q, g) = -|g - g_a| - 0.07 h from scaled critic outputs; goal in metres."""
-    return -predicted_cost(params_scaled, goal)
-
-
-def predicted_cost(params_scaled: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-    """-R(Q, g) = |g - g_a| + 0.07 h, to the last bit (rounding is symmetric in sign); the
-    post-optimisation minimises it, one negation fewer per step."""
-    k = _constants(params_scaled.dtype)
-    p = params_scaled * k.param_scale + k.param_centre
-    p_xy, h = p.split([2, 1], -1)
-    d = goal - p_xy
-    return torch.sqrt((d * d).sum(-1) + k.eps_dist) + k.height_weight * h.squeeze(-1)
+        if self.critic_model not in ("", "paper", "realistic"):
+            raise ValueError(
+                f"AprgConfig.critic_model must be '', 'paper' or 'realistic', got "
+                f"{self.critic_model!r}"
+            )
+        if int(self.model_fit_every) < 0:
+            raise ValueError("AprgConfig.model_fit_every must be >= 0")
 
 
 class AprgAgent:
@@ -273,6 +173,11 @@ class AprgAgent:
             n_in = 12 + (N_PRIOR_FEATURES if c.critic_prior else 0)
             self.critic = EnsembleMLP(n_in, 3, c.hidden, c.layers, c.ensemble)
             self.actor = mlp(11, 3, c.hidden, c.layers, nn.Tanh())
+        self.model = ModelPrior(c.critic_model) if c.critic_model else None
+        if self.model is not None:  # the residual starts at zero: Q = M from the first ball
+            with torch.no_grad():
+                self.critic.weights[-1].zero_()
+                self.critic.biases[-1].zero_()
         # foreach: one kernel per step for all parameters (the nets are tiny; overhead dominates).
         self.critic_opt = torch.optim.AdamW(
             self.critic.parameters(), lr=c.critic_lr, weight_decay=c.weight_decay, foreach=True
@@ -368,7 +273,7 @@ class AprgAgent:
         s, g = s.repeat_interleave(k + 1, 0), g.repeat_interleave(k + 1, 0)
         ends = torch.as_tensor(self.post_optimise(s, g, starts), dtype=torch.float32)
         with torch.no_grad():
-            cost = predicted_cost(self._q(s, ends), g).reshape(n, k + 1)
+            cost = predicted_cost(self._q(s, ends, g), g).reshape(n, k + 1)
         chosen = ends.reshape(n, k + 1, 3)[torch.arange(n), torch.argmin(cost, 1)]
         return chosen.reshape(np.shape(hit_state)[:-1] + (3,)).numpy().astype(float)
 
@@ -387,12 +292,15 @@ class AprgAgent:
         layers = self.critic.detached()
         terms = prior_state_terms(s) if c.critic_prior else None
 
+        base = self._model_base(s, g)
+
         def cost(a: torch.Tensor) -> torch.Tensor:  # -R(Q(s, a), g), (N,)
             if terms is None:
                 x = torch.cat([s, a], -1)
             else:
                 x = torch.cat([s, a, prior_features_from(terms, a)], -1)
-            return predicted_cost(self.critic(x, layers), g)
+            q = self.critic(x, layers)
+            return predicted_cost(q if base is None else q + base(a), g)
 
         lo = torch.clamp(a0 - c.post_opt_radius, min=-1.0)
         hi = torch.clamp(a0 + c.post_opt_radius, max=1.0)
@@ -426,26 +334,43 @@ class AprgAgent:
         """The critic's cost -R of each of M actions (M, 3) for each of N scaled states and
         goals: (N, M)."""
         n, m = len(s), len(actions)
+        g = g.repeat_interleave(m, 0)
         with torch.no_grad():
-            q = self._q(s.repeat_interleave(m, 0), actions.repeat(n, 1))
-            return predicted_cost(q, g.repeat_interleave(m, 0)).reshape(n, m)
+            q = self._q(s.repeat_interleave(m, 0), actions.repeat(n, 1), g)
+            return predicted_cost(q, g).reshape(n, m)
 
     def _critic_input(self, s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
         if self.config.critic_prior:
             return torch.cat([s, a, prior_features(s, a)], -1)
         return torch.cat([s, a], -1)
 
-    def _q(self, s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
-        """The critic's scaled reward parameters for scaled states and normalised actions."""
-        return self.critic(self._critic_input(s, a))
+    def _q(self, s: torch.Tensor, a: torch.Tensor, g: torch.Tensor | None = None) -> torch.Tensor:
+        """The critic's scaled reward parameters for scaled states and normalised actions; with
+        the full-model prior, for goals g (m; None: the goal centre, for h)."""
+        q = self.critic(self._critic_input(s, a))
+        base = self._model_base(s, g)
+        return q if base is None else q + base(a)
+
+    def _model_base(self, s: torch.Tensor, g: torch.Tensor | None):
+        """M(s, .) as a function of the normalised action (``model_prior.PriorFunction``) for
+        scaled states s and goals g (None: the goal centre), or None without the model."""
+        if self.model is None:
+            return None
+        state = s.detach().double().numpy() * STATE_SCALE + STATE_CENTRE
+        goal_x = np.full(len(state), GOAL_CENTRE[0]) if g is None else g[:, 0].double().numpy()
+        return lambda a: PriorFunction.apply(a, state, goal_x, self.model)
 
     @one_torch_thread
-    def predict(self, hit_state: np.ndarray, action: np.ndarray) -> np.ndarray:
-        """The critic's reward parameters (landing x, y, h; metres) for physical actions."""
+    def predict(
+        self, hit_state: np.ndarray, action: np.ndarray, goal: np.ndarray | None = None
+    ) -> np.ndarray:
+        """The critic's reward parameters (landing x, y, h; metres) for physical actions; the
+        full-model prior's h is for ``goal`` (m; None: the goal centre)."""
         s = torch.as_tensor(scale_state(np.atleast_2d(hit_state)), dtype=torch.float32)
         a = torch.as_tensor(action_to_normalised(np.atleast_2d(action)), dtype=torch.float32)
+        g = None if goal is None else torch.as_tensor(np.atleast_2d(goal), dtype=torch.float64)
         with torch.no_grad():
-            out = self._q(s, a).numpy()
+            out = self._q(s, a, g).numpy()
         return out * PARAM_SCALE + PARAM_CENTRE
 
     # ---- learning -----------------------------------------------------------------------------
@@ -480,11 +405,14 @@ class AprgAgent:
             self.actor_redrawn_at = self.episodes_seen
             reinitialise(self.actor, int(self.rng(TRAIN_STREAM).integers(2**31)))
             self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c.actor_lr, foreach=True)
+        targets = data["params"]
+        if self.model is not None:  # the network learns the residual of the model
+            targets = targets - self._fit_model(data)
         for _ in range(c.critic_steps):
             idx = self._batch(n)
             x = self._critic_input(data["state"][idx], data["action"][idx])
             # Every member fits the targets on its own (the loss of the members, not the mean).
-            loss = ((self.critic.members(x) - data["params"][idx]) ** 2).mean()
+            loss = ((self.critic.members(x) - targets[idx]) ** 2).mean()
             self.critic_opt.zero_grad()
             loss.backward()
             self.critic_opt.step()
@@ -505,7 +433,7 @@ class AprgAgent:
                     s = torch.cat([s, s])
                 g_in = (g - self._goal_centre) / self._goal_scale
                 a = self.actor(torch.cat([s, g_in], -1))
-                loss = -predicted_reward(self._q(s, a), g).mean()
+                loss = -predicted_reward(self._q(s, a, g), g).mean()
                 self.actor_opt.zero_grad()
                 loss.backward()
                 self.actor_opt.step()
@@ -514,6 +442,22 @@ class AprgAgent:
             for p in self.critic.parameters():
                 p.requires_grad_(True)
         return {"critic_loss": critic_loss, "actor_loss": actor_loss}
+
+    def _fit_model(self, data: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Refit the model's constants to the last POST_OPT_POOL stored balls when due (every
+        ``model_fit_every`` balls), then M of every stored (s, a, goal), scaled (N, 3)."""
+        state = data["state"].double().numpy() * STATE_SCALE + STATE_CENTRE
+        action = data["action"].double().numpy()
+        goal_x = data["goal"][:, 0].double().numpy()
+        every = self.config.model_fit_every
+        if every and self.episodes_seen % every == 0:
+            recent = slice(-POST_OPT_POOL, None)
+            params = data["params"][recent].double().numpy() * PARAM_SCALE + PARAM_CENTRE
+            self.model.fit(
+                state[recent], action_to_physical(action[recent]), goal_x[recent], params
+            )
+        base, _ = self.model.scaled(state, action, goal_x, jacobian=False)
+        return torch.as_tensor(base, dtype=data["params"].dtype)
 
     def _batch(self, n: int) -> np.ndarray:
         if n <= self.config.batch_size:
@@ -538,6 +482,7 @@ class AprgAgent:
                 "episodes_seen": self.episodes_seen,
                 "actor_redrawn_at": self.actor_redrawn_at,
                 "rngs": self._rngs.state_dict(),
+                "model_theta": None if self.model is None else self.model.theta.tolist(),
             }
         )
 
@@ -560,6 +505,8 @@ class AprgAgent:
         self.buffer.load_state_dict(state["buffer"])
         self.episodes_seen = int(state["episodes_seen"])
         self.actor_redrawn_at = int(state.get("actor_redrawn_at", -1))
+        if self.model is not None and state.get("model_theta") is not None:
+            self.model.theta = np.asarray(state["model_theta"], dtype=float)
         # Files from before per-episode generators hold no "rngs": fresh ones for this episode.
         fresh = {"seed": self.config.seed, "episode": self.episodes_seen, "streams": {}}
         self._rngs.load_state_dict(state.get("rngs", fresh))

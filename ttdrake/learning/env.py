@@ -74,8 +74,12 @@ class EnvConfig:
     # (capped by the ball's flight time): a parameter to set from the closed loop's measurement
     # of when its first usable hit prediction arrives. Used only with ``executable``.
     plan_lead_s: float = DEFAULT_PLAN_LEAD_S
+    # How the world differs from the library's model: "none" (it is the model) or "mismatched"
+    # (ttdrake.learning.worlds: racket, mount, camera, drag, Magnus and table off the model)
+    mismatch: str = "none"
 
     def __post_init__(self) -> None:
+        from ttdrake.learning.worlds import world_mismatch
         from ttdrake.physics.bounce import bounce_model
         from ttdrake.scenarios.noise import NOISE_PROFILES
 
@@ -87,6 +91,7 @@ class EnvConfig:
         if why is not None:
             raise ValueError(f"balls.{why}")
         bounce_model(self.bounce)  # a bad name raises here, with the known names
+        world_mismatch(self.mismatch)
         if self.noise not in NOISE_PROFILES:
             raise ValueError(
                 f"unknown noise profile {self.noise!r}; known: {sorted(NOISE_PROFILES)}"
@@ -99,18 +104,26 @@ class EnvConfig:
 
 def make_problem(config: EnvConfig) -> OneStepProblem:
     """The OneStepProblem an EnvConfig describes (names checked by their registries)."""
+    from ttdrake.learning.worlds import world_mismatch
     from ttdrake.scenarios.noise import noise_profile
 
-    physics = PhysicsConfig.named(config.bounce, step=config.step)
+    world = world_mismatch(config.mismatch)
+    if world is None:
+        physics = PhysicsConfig.named(config.bounce, step=config.step)
+    else:
+        physics = world.physics(config.bounce, step=config.step)
     noise = noise_profile(config.noise)
     return OneStepProblem(
         scenario=make_scenario(
-            config.scenario, physics=config.bounce, config=config.balls.resolved(config.scenario)
+            config.scenario,
+            physics=config.bounce if world is None else physics,
+            config=config.balls.resolved(config.scenario),
         ),
         physics=physics,
         noise=None if noise.is_zero else noise,
         executable=config.executable,
         plan_lead_s=config.plan_lead_s,
+        world=world,
     )
 
 

@@ -106,7 +106,7 @@ def play_episode(problem: OneStepProblem, agent: AprgAgent, seed: int, index: in
     rng = np.random.default_rng((seed, index))
     ep = problem.sample(rng, 1, start_index=index)
     action = agent.act(ep.observed_state[0], ep.goal[0])
-    predicted = agent.predict(ep.observed_state[0], action)[0]
+    predicted = agent.predict(ep.observed_state[0], action, ep.goal[0])[0]
     res = problem.execute(ep, action_to_normalised(action)[None], rng)
     # the action the arm executed (the nearest executable one where the planner refused the
     # request, with ``EnvConfig.executable``), which is the one the outcome belongs to

@@ -25,10 +25,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ttdrake.learning.reward import finite_landing, goal_error, reward
+from ttdrake.learning.worlds import WorldMismatch
 from ttdrake.physics.config import PhysicsConfig
 from ttdrake.physics.racket import ALPHA_RANGE, BETA_RANGE, SPEED_RANGE, racket_state_at_hit
 from ttdrake.physics.stroke import stroke_outcome, stroke_outcome_from_action
-from ttdrake.scenarios.noise import NoiseProfile, apply_estimation_noise, executed_racket_state
+from ttdrake.scenarios.noise import (
+    NoiseProfile,
+    apply_estimation_noise,
+    executed_racket_state,
+    no_overlap,
+)
 
 ACTION_LOW = np.array([ALPHA_RANGE[0], BETA_RANGE[0], SPEED_RANGE[0]])
 ACTION_HIGH = np.array([ALPHA_RANGE[1], BETA_RANGE[1], SPEED_RANGE[1]])
@@ -116,6 +122,9 @@ class OneStepProblem:
     # ball's flight time caps it); set it from the closed loop's measurement of when its first
     # hit prediction arrives (DEFAULT_PLAN_LEAD_S until then).
     plan_lead_s: float = DEFAULT_PLAN_LEAD_S
+    # How the world differs from the library's model (``ttdrake.learning.worlds``; None: it does
+    # not). ``physics`` is then the world's (``WorldMismatch.physics``): the agent never sees it.
+    world: WorldMismatch | None = None
     _planner: object = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -139,12 +148,18 @@ class OneStepProblem:
 
     def sample(self, rng: np.random.Generator, n: int, start_index: int = 0) -> Episodes:
         balls = self.scenario.sample(rng, n, start_index)
-        observed = balls.hit_state
+        true_state = balls.hit_state
+        if self.world is not None:  # the scene lifted by the table's height; a biased camera
+            true_state = true_state + self.world.lift
+        observed = true_state
+        if self.world is not None:
+            observed = observed.copy()
+            observed[:, :3] += self.world.offset
         if self.noise is not None:
-            observed = apply_estimation_noise(balls.hit_state, self.noise, rng)
+            observed = apply_estimation_noise(observed, self.noise, rng)
         return Episodes(
             index=np.arange(start_index, start_index + n),
-            true_state=balls.hit_state,
+            true_state=true_state,
             observed_state=observed,
             goal=balls.goal,
             hit_time=np.asarray(balls.hit_time, dtype=float),
@@ -175,27 +190,30 @@ class OneStepProblem:
         accepted = np.ones(len(physical), dtype=bool)
         if self.executable:
             physical, accepted = self.plan_strokes(episodes, physical)
-        if self.noise is None and accepted.all():
+        if self.world is None and self.noise is None and accepted.all():
             out = stroke_outcome_from_action(
                 episodes.true_state, physical, goal[:, 0], self.physics
             )
             return self._results(out, goal, physical, accepted)
+        ball, observed, executed = episodes.true_state, episodes.observed_state, physical
+        if self.world is not None:  # in the nominal scene, with the mount's error
+            ball, observed = ball - self.world.lift, observed - self.world.lift
+            executed = physical + self.world.mount
         if self.noise is None:
-            p_TR, R_TR, v_TR = racket_state_at_hit(
-                episodes.true_state[:, :3],
-                episodes.true_state[:, 3:6],
-                physical,
-                self.physics.ball_radius,
-            )
+            # at the true ball, or with a world's biased camera at the observed one
+            aim = ball if self.world is None else observed
+            r = self.physics.ball_radius
+            p_TR, R_TR, v_TR = racket_state_at_hit(aim[:, :3], aim[:, 3:6], executed, r)
+            p_TR = no_overlap(p_TR, R_TR, ball[:, :3], r)
         else:
             # The arm aims at the observed ball and executes the action with its own errors.
             p_TR, R_TR, v_TR = executed_racket_state(
-                episodes.true_state,
-                physical,
+                ball,
+                executed,
                 self.noise,
                 rng,
                 self.physics.ball_radius,
-                observed_state=episodes.observed_state,
+                observed_state=observed,
             )
         if not accepted.all():
             lost = ~accepted
@@ -204,10 +222,10 @@ class OneStepProblem:
             # the side: the ball crosses the plane at once, outside the blade (a miss), and
             # flies on undisturbed.
             offset = np.array([-self.physics.ball_radius, LOST_BALL_OFFSET, 0.0])
-            p_TR[lost] = episodes.true_state[lost, :3] + offset
+            p_TR[lost] = ball[lost, :3] + offset
             R_TR[lost] = np.eye(3)
             v_TR[lost] = 0.0
-        out = stroke_outcome(episodes.true_state, p_TR, R_TR, v_TR, goal[:, 0], self.physics)
+        out = stroke_outcome(ball, p_TR, R_TR, v_TR, goal[:, 0], self.physics)
         return self._results(out, goal, physical, accepted)
 
     @staticmethod
