@@ -62,56 +62,23 @@ import threading
 import time
 from collections import Counter, deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from ttdrake.hardware.rsi_guard import HOLDING, GuardConfig, GuardCounters, MotionGuard
+from ttdrake.hardware.rsi_guard import HOLDING, GuardCounters, MotionGuard
 from ttdrake.hardware.rsi_link import DROP, NEW, REPEAT, Admission, FaultDump, RsiLink
 from ttdrake.hardware.rsi_messages import SenMessage, build_sen
-from ttdrake.hardware.rsi_records import (
+from ttdrake.hardware.rsi_records import (  # noqa: F401 (RsiDriverConfig: re-exported)
     DriverState,
     DriverStats,
     FaultLog,
     ReplyTiming,
+    RsiDriverConfig,
     lock_memory,
 )
 from ttdrake.hardware.udp import enable_rx_timestamps, recv_timestamped
 
 LOGGER = logging.getLogger(__name__)
-
-
-@dataclass
-class RsiDriverConfig:
-    """Settings of the PC side of RSI (SI units)."""
-
-    host: str = "0.0.0.0"  #: address to bind; the PC's address on the RSI network in production
-    port: int = 49152  #: UDP port; must match the controller's RSI Ethernet configuration
-    controller_host: str | None = None  #: accept datagrams only from this address (None: any)
-    sen_type: str = "ImFree"  #: Type attribute of <Sen>; must match the controller's config
-    guard: GuardConfig = field(default_factory=GuardConfig)  #: PC-side limits and watchdog
-    #: the controller counts as lost after this many cycles without a datagram answered: its
-    #: own timeout (the ETHERNET object's), so it has ended RSI by then; only then may a new
-    #: connection start
-    lost_after_cycles: int = 100
-    #: an IPOC may advance by at most (cycles elapsed + this) increments per datagram
-    ipoc_slack_cycles: int = 10
-    #: the command is evaluated this long in the past, interpolating linearly between the two
-    #: newest command samples by their timestamps (s); one command period removes the aliasing
-    #: between the diagram's update times and the controller's cycle
-    command_delay_s: float = 0.004
-    stop_timeout_s: float = 3.0  #: longest ramp before Stop=1 is sent on shutdown (s)
-    late_reply_s: float | None = None  #: reply latency counted as late (s); None: one cycle
-    latency_samples: int = 1 << 18  #: how many recent latencies to keep for percentiles
-    realtime_priority: int | None = None  #: SCHED_FIFO priority for the thread (needs rights)
-    lock_memory: bool = False  #: mlockall(current and future pages) at start (needs rights)
-    freeze_gc: bool = False  #: gc.freeze() at start: later collections skip what exists now
-    ring_size: int = 64  #: datagrams (and replies) kept for the fault dumps
-    fault_log_dir: str | None = None  #: where fault dumps are written (None: memory only)
-    #: lock-step: virtual clock t = n * guard.cycle_s; answer a datagram once a command stamped
-    #: >= t - command_delay_s is held (see the module docstring)
-    lockstep: bool = False
-    lockstep_timeout_s: float = 10.0  #: lock-step: longest wait for that command (s)
 
 
 #: Two times closer than this (s) are the same instant: virtual times n * cycle_s and the
