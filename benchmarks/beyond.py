@@ -10,8 +10,10 @@ and with the robot noise profile, in the mismatched world of ``ttdrake.learning.
 - ``aprg_model``: APRG's tuned hyperparameters with the full-model prior
   (``critic_model``: the library's stroke physics from its nominal constants, refitted every 5
   balls, plus the network as a residual), no warm-up (it acts on the model from ball 1), the
-  post-optimisation over the whole action box, 20 critic steps per ball. Hand-set in a handful
-  of single-seed trials on serve; not tuned further (less than the others' tuning budget).
+  post-optimisation over the whole action box with 30 steps of 0.02 (the tuned 18 of 0.031
+  stop short on a smooth model: 4.0 -> 2.2-3.0 mm on two seeds), 20 critic steps per ball.
+  Hand-set in about ten one- and two-seed trials on serve (mismatch on the paper's bounces),
+  not tuned further: less than the others' 61-trial Optuna budget.
 
 Two worlds, each with the issue's layout ``{scenario: {method: {...}}}``:
 
@@ -76,6 +78,7 @@ def agent_config(method: str, bounce: str, seed: int):
         hp["critic_prior"] = True
     if method == "aprg_model":
         hp.update(critic_model=bounce, warmup=0, post_opt_radius=2.0, critic_steps=20)
+        hp.update(post_opt_steps=30, post_opt_lr=0.02)  # a smooth model: a longer, finer ascent
     return aprg_config(base, hp, seed)
 
 
