@@ -2,11 +2,13 @@
 
 ``kill_at_random_points`` starts ``command`` (a run that takes ``--resume``, writing its
 ``episodes.jsonl`` into ``run``) again and again and SIGKILLs it: once while it starts up
-(nothing written yet), then each time ``steps`` balls past the previous kill's log plus a delay
-(mid-episode, mid-line, mid-checkpoint: wherever it falls). A resumed run first cuts its log
-back to its checkpoint, so reaching the target means it logged a ball of its own. Returns the
-log's line count after each kill (0 first). ``assert_same_agent`` compares the agents such runs
-end with."""
+(nothing written yet, or at its first ball on a machine that starts faster than the drawn
+delay), then each time ``steps`` balls past the previous kill's log plus a random phase of the
+next ball (mid-episode, mid-line, mid-checkpoint: wherever it falls). The phase is a fraction of
+the ball time measured while waiting, not a fixed delay, so the kill falls inside the run however
+fast the machine plays its balls. A resumed run first cuts its log back to its checkpoint, so
+reaching the target means it logged a ball of its own. Returns the log's line count after each
+kill (0 first). ``assert_same_agent`` compares the agents such runs end with."""
 
 from __future__ import annotations
 
@@ -41,13 +43,23 @@ def kill_at_random_points(
     for k in range(kills):
         proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         if k == 0:
-            time.sleep(startup_s)
+            end = time.monotonic() + startup_s
+            while time.monotonic() < end and log_lines(run) == 0 and proc.poll() is None:
+                time.sleep(0.002)
         else:
             deadline = time.monotonic() + timeout_s
-            while log_lines(run) < killed_at[-1] + steps[k - 1] and proc.poll() is None:
+            lines, t_line, ball_s = log_lines(run), None, None
+            while lines < killed_at[-1] + steps[k - 1] and proc.poll() is None:
                 assert time.monotonic() < deadline, "the run did not reach its kill point"
-                time.sleep(0.005)
-            time.sleep(delays[k - 1])
+                time.sleep(0.002)
+                now, seen = time.monotonic(), log_lines(run)
+                if seen > lines:  # a ball logged: the time since the previous one is a ball's
+                    if t_line is not None:
+                        ball_s = (now - t_line) / (seen - lines)
+                    lines, t_line = seen, now
+            phase = delays[k - 1] / max_delay_s  # in [0, 1)
+            # one ball seen since the wait began: its time is unknown, stay near the line
+            time.sleep(phase * min(max_delay_s, ball_s if ball_s is not None else 0.02))
         assert proc.poll() is None, proc.stderr.read().decode()  # still running: a real kill
         os.kill(proc.pid, signal.SIGKILL)
         assert proc.wait() == -signal.SIGKILL
