@@ -13,6 +13,9 @@
   end point: an ascent from a saturated mu(s, g) alone can climb into a false optimum of the
   critic and stay (the learning issue's lock-up; ``ttdrake.learning.recovery`` tells it).
 - Warm-up: the first ``warmup`` episodes use a pretested action plus Gaussian noise.
+- Critics: the paper's network on (s, a); with ``critic_prior`` it also gets drag-free
+  model features (``critic_terms``); with ``critic_model`` it is the library's stroke physics
+  with fitted constants plus the network as a residual (``model_prior``; not the paper's).
 - Recovery (``ttdrake.learning.recovery``): while fewer than half of the last 10 balls return,
   the agent explores around its returned actions, and it redraws its actor when that begins.
 
