@@ -33,9 +33,8 @@ from ttdrake.learning.problem import ACTION_HIGH, ACTION_LOW
 from ttdrake.learning.reward import finite_landing
 from ttdrake.physics.bounce import ContactParams, bounce_model
 from ttdrake.physics.config import PhysicsConfig
-from ttdrake.physics.racket import racket_state_at_hit
 from ttdrake.physics.stroke import stroke_outcome
-from ttdrake.scenarios.noise import no_overlap
+from ttdrake.scenarios.noise import NoiseProfile, executed_racket_state
 
 FIT_NAMES = (
     "racket_restitution",
@@ -94,13 +93,15 @@ class ModelPrior:
         theta = self.theta if theta is None else theta
         state = np.asarray(state, dtype=float)
         u = np.asarray(action, dtype=float) + np.array([theta[2], theta[3], 0.0])
-        r = PhysicsConfig().ball_radius
-        p_TR, R_TR, v_TR = racket_state_at_hit(state[:, :3], state[:, 3:6], u, r)
+        config = self.physics(theta)
         ball = state.copy()
         ball[:, :3] -= theta[4:7]
-        p_TR = no_overlap(p_TR, R_TR, ball[:, :3], r)
+        # aimed where the ball is seen, executed exactly (the learning problem's arm, no noise)
+        p_TR, R_TR, v_TR = executed_racket_state(
+            ball, u, NoiseProfile(), None, config.ball_radius, observed_state=state
+        )
         goal = np.column_stack([np.broadcast_to(goal_x, len(state)), np.zeros(len(state))])
-        out = stroke_outcome(ball, p_TR, R_TR, v_TR, goal[:, 0], self.physics(theta))
+        out = stroke_outcome(ball, p_TR, R_TR, v_TR, goal[:, 0], config)
         params = np.column_stack([finite_landing(out.landing_point, goal), out.height])
         kind = np.where(~out.hit, 3, np.where(out.never, 2, np.where(out.net, 1, 0)))
         return params, kind

@@ -27,14 +27,9 @@ import numpy as np
 from ttdrake.learning.reward import finite_landing, goal_error, reward
 from ttdrake.learning.worlds import WorldMismatch
 from ttdrake.physics.config import PhysicsConfig
-from ttdrake.physics.racket import ALPHA_RANGE, BETA_RANGE, SPEED_RANGE, racket_state_at_hit
+from ttdrake.physics.racket import ALPHA_RANGE, BETA_RANGE, SPEED_RANGE
 from ttdrake.physics.stroke import stroke_outcome, stroke_outcome_from_action
-from ttdrake.scenarios.noise import (
-    NoiseProfile,
-    apply_estimation_noise,
-    executed_racket_state,
-    no_overlap,
-)
+from ttdrake.scenarios.noise import NoiseProfile, apply_estimation_noise, executed_racket_state
 
 ACTION_LOW = np.array([ALPHA_RANGE[0], BETA_RANGE[0], SPEED_RANGE[0]])
 ACTION_HIGH = np.array([ALPHA_RANGE[1], BETA_RANGE[1], SPEED_RANGE[1]])
@@ -148,12 +143,10 @@ class OneStepProblem:
 
     def sample(self, rng: np.random.Generator, n: int, start_index: int = 0) -> Episodes:
         balls = self.scenario.sample(rng, n, start_index)
-        true_state = balls.hit_state
+        true_state = observed = balls.hit_state
         if self.world is not None:  # the scene lifted by the table's height; a biased camera
             true_state = true_state + self.world.lift
-        observed = true_state
-        if self.world is not None:
-            observed = observed.copy()
+            observed = true_state.copy()
             observed[:, :3] += self.world.offset
         if self.noise is not None:
             observed = apply_estimation_noise(observed, self.noise, rng)
@@ -199,22 +192,17 @@ class OneStepProblem:
         if self.world is not None:  # in the nominal scene, with the mount's error
             ball, observed = ball - self.world.lift, observed - self.world.lift
             executed = physical + self.world.mount
-        if self.noise is None:
-            # at the true ball, or with a world's biased camera at the observed one
-            aim = ball if self.world is None else observed
-            r = self.physics.ball_radius
-            p_TR, R_TR, v_TR = racket_state_at_hit(aim[:, :3], aim[:, 3:6], executed, r)
-            p_TR = no_overlap(p_TR, R_TR, ball[:, :3], r)
-        else:
-            # The arm aims at the observed ball and executes the action with its own errors.
-            p_TR, R_TR, v_TR = executed_racket_state(
-                ball,
-                executed,
-                self.noise,
-                rng,
-                self.physics.ball_radius,
-                observed_state=observed,
-            )
+        # The arm aims at the observed ball (at the true one in a noise-free world) and executes
+        # the action with its own errors (none without a noise profile).
+        aim = ball if self.world is None and self.noise is None else observed
+        p_TR, R_TR, v_TR = executed_racket_state(
+            ball,
+            executed,
+            self.noise or NoiseProfile(),
+            rng,
+            self.physics.ball_radius,
+            observed_state=aim,
+        )
         if not accepted.all():
             lost = ~accepted
             p_TR, R_TR, v_TR = p_TR.copy(), R_TR.copy(), v_TR.copy()

@@ -159,18 +159,10 @@ def executed_racket_state(
             [profile.racket_normal_std, profile.racket_inplane_std, profile.racket_inplane_std]
         )
         p_TR = p_TR + np.einsum("nij,nj->ni", R_TR, e)
-    return no_overlap(p_TR, R_TR, true[:, :3], ball_radius), R_TR, v_TR
-
-
-def no_overlap(
-    p_TR: np.ndarray, R_TR: np.ndarray, p_TB: np.ndarray, ball_radius: float
-) -> np.ndarray:
-    """Blade centres (N, 3) moved back along their normals where the blade would overlap the
-    true ball at p_TB (N, 3): a racket aimed at a mis-observed ball meets it at touching, not
-    inside it (the physics would count a ball that starts behind the face as a miss)."""
     normal = R_TR[:, :, 0]
-    gap = np.einsum("ni,ni->n", p_TB - p_TR, normal) - ball_radius
-    return p_TR + np.minimum(gap, 0.0)[:, None] * normal
+    gap = np.einsum("ni,ni->n", true[:, :3] - p_TR, normal) - ball_radius
+    p_TR = p_TR + np.minimum(gap, 0.0)[:, None] * normal
+    return p_TR, R_TR, v_TR
 
 
 def noisy_stroke_outcome(
