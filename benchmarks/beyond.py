@@ -244,6 +244,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=RESULTS / "beyond.json")
     args = parser.parse_args(argv)
 
+    from ttdrake.learning.aprg import AprgConfig
+    from ttdrake.learning.run_log import resume_records
     from ttdrake.scenarios.recorded import default_rallies_path
 
     cells = [
@@ -261,15 +263,11 @@ def main(argv: list[str] | None = None) -> int:
 
     log_path = args.out.with_name(args.out.stem + "_runs.jsonl")
     done: dict[tuple, dict] = {}
-    if log_path.exists():
-        for line in log_path.read_text().splitlines():
-            try:
-                r = json.loads(line)
-            except json.JSONDecodeError:  # a line cut by a kill: that run is played again
-                continue
-            cfg = dataclasses.asdict(agent_config(r["method"], WORLDS[r["world"]][0], r["seed"]))
-            if r.get("episodes") == args.episodes and r.get("agent") == cfg:
-                done[(r["world"], r["scenario"], r["method"], r["noise"], r["seed"])] = r
+    for r in resume_records(log_path):  # a run whose line a kill cut is played again
+        cfg = agent_config(r["method"], WORLDS[r["world"]][0], r["seed"])
+        # a field added to AprgConfig since takes its default, as an agent file's does
+        if r.get("episodes") == args.episodes and AprgConfig(**r["agent"]) == cfg:
+            done[(r["world"], r["scenario"], r["method"], r["noise"], r["seed"])] = r
     jobs = [
         (w, sc, m, noise, s)
         for w, sc in cells

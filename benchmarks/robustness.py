@@ -100,14 +100,19 @@ def one_run(name: str, seed: int, episodes: int) -> dict:
     }
 
 
-def agent_of(run: dict) -> dict | None:
-    """The agent config (a dict) a run of this configuration and seed plays now."""
+def same_agent(run: dict) -> bool:
+    """Whether a stored run played the agent its configuration and seed play now: its stored
+    config read as an AprgConfig (a field added since takes its default, as an agent file's
+    does) equals today's."""
+    from ttdrake.learning.aprg import AprgConfig
     from ttdrake.learning.loop import learn_agent_config
 
-    if run.get("config") not in CONFIGS:
-        return None
+    if run.get("config") not in CONFIGS or "agent" not in run:
+        return False
     prior = CONFIGS[run["config"]][2]
-    return dataclasses.asdict(learn_agent_config(paper_critic=not prior, seed=run["seed"]))
+    return AprgConfig(**run["agent"]) == learn_agent_config(
+        paper_critic=not prior, seed=run["seed"]
+    )
 
 
 def summarise(runs: list[dict], seeds: list[int]) -> dict:
@@ -147,6 +152,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--configs", nargs="+", default=list(CONFIGS), choices=list(CONFIGS))
     parser.add_argument("--out", type=Path, default=RESULTS / "robustness.json")
     args = parser.parse_args(argv)
+    from ttdrake.learning.run_log import resume_records
 
     configs = list(args.configs)
     if "recorded_rallies/paper/prior" in configs:
@@ -159,15 +165,10 @@ def main(argv: list[str] | None = None) -> int:
 
     log_path = args.out.with_name(args.out.stem + "_runs.jsonl")
     done: dict[tuple[str, int], dict] = {}
-    if log_path.exists():
-        for line in log_path.read_text().splitlines():
-            try:
-                r = json.loads(line)
-            except json.JSONDecodeError:  # a line cut by a kill: that run is played again
-                continue
-            # reused only for the same agent (a changed default replays the configuration)
-            if r.get("episodes") == args.episodes and r.get("agent") == agent_of(r):
-                done[(r["config"], r["seed"])] = r
+    for r in resume_records(log_path):  # a run whose line a kill cut is played again
+        # reused only for the same agent (a changed default replays the configuration)
+        if r.get("episodes") == args.episodes and same_agent(r):
+            done[(r["config"], r["seed"])] = r
     jobs = [(c, s) for c in configs for s in args.seeds if (c, s) not in done]
     print(
         f"{len(configs)} configurations x {len(args.seeds)} seeds x {args.episodes} balls: "

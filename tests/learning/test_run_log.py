@@ -9,6 +9,7 @@ from ttdrake.learning.run_log import (
     RunLogError,
     encode_record,
     read_log,
+    resume_records,
     write_text_atomic,
 )
 
@@ -122,3 +123,13 @@ def test_a_checkpoint_cannot_run_ahead_of_the_log(tmp_path):
         log.append({"episode": 1, "text": "a\nb"})  # a newline in a string stays in its line
     records, _, torn = read_log(tmp_path / "episodes.jsonl")
     assert records == [{"episode": 0}, {"episode": 1, "text": "a\nb"}] and not torn
+
+
+def test_resume_records_cuts_a_torn_last_line_so_appends_stay_readable(tmp_path):
+    path = tmp_path / "runs.jsonl"
+    path.write_bytes(encode_record({"run": 1}) + encode_record({"run": 2}) + b'{"run": 3, "lo')
+    assert resume_records(path) == [{"run": 1}, {"run": 2}]
+    with open(path, "ab") as handle:  # the next run appended, as the benchmarks do
+        handle.write(encode_record({"run": 3}))
+    assert resume_records(path) == [{"run": 1}, {"run": 2}, {"run": 3}]
+    assert resume_records(tmp_path / "absent.jsonl") == []

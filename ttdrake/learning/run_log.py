@@ -127,6 +127,17 @@ def read_log(path: str | Path) -> tuple[list[dict], list[int], bool]:
     return records, ends, torn
 
 
+def resume_records(path: str | Path) -> list[dict]:
+    """The complete records of an append-only JSONL file (an episode log, a benchmark's runs
+    log), the file cut back to them where a kill tore its last line, so that the next append
+    starts a line of its own (``read_log``'s rules; a missing file has none)."""
+    records, ends, torn = read_log(path)
+    if torn:
+        with open(path, "r+b") as handle:
+            handle.truncate(ends[-1] if ends else 0)
+    return records
+
+
 def encode_record(record: dict) -> bytes:
     """One log line: compact JSON, floats as their shortest exact repr, then a newline."""
     # json.dumps escapes a newline inside a string, so the record is one line
